@@ -1,0 +1,46 @@
+"""External shear (the paper's psi_ext)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from jaxcab._checks import as_float, check_range
+from jaxcab.mass.base import LensProfile, _broadcast
+
+
+class Shear(LensProfile):
+    """External shear, psi = gamma/2 [(x² - y²) cos 2phi + 2 x y sin 2phi].
+
+    Fields: ``gamma`` (>= 0, dimensionless), ``phi`` (rad, CCW from +x). Centred on the origin
+    (a shift of the expansion point only adds a constant deflection and potential terms).
+    """
+
+    gamma: float = eqx.field(converter=as_float)
+    phi: float = eqx.field(converter=as_float)
+
+    def __check_init__(self):
+        check_range("gamma", self.gamma, 0.0, owner="Shear")
+        check_range("phi", self.phi, owner="Shear")
+
+    @property
+    def gamma1(self):
+        return self.gamma * jnp.cos(2.0 * self.phi)
+
+    @property
+    def gamma2(self):
+        return self.gamma * jnp.sin(2.0 * self.phi)
+
+    def deflection(self, x, y):
+        x, y = _broadcast(x, y)
+        g1, g2 = self.gamma1, self.gamma2
+        return g1 * x + g2 * y, g2 * x - g1 * y
+
+    def potential(self, x, y):
+        x, y = _broadcast(x, y)
+        g1, g2 = self.gamma1, self.gamma2
+        return 0.5 * g1 * (x**2 - y**2) + g2 * x * y
+
+    def convergence(self, x, y):
+        x, _ = _broadcast(x, y)
+        return jnp.zeros_like(x)
