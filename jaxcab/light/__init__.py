@@ -1,0 +1,1 @@
+"""Source light profiles (one family a module) and their composition."""
