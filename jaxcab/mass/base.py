@@ -25,8 +25,13 @@ def _broadcast(x: ArrayLike, y: ArrayLike) -> tuple[Array, Array]:
     return jnp.broadcast_arrays(x, y)
 
 
+@eqx.filter_jit
 def _hessian_by_autodiff(lens: LensProfile, x: Array, y: Array):
-    """(f_xx, f_xy, f_yx, f_yy) with f_ij = d alpha_i / d theta_j, by forward-mode autodiff."""
+    """(f_xx, f_xy, f_yx, f_yy) with f_ij = d alpha_i / d theta_j, by forward-mode autodiff.
+
+    Jitted (keyed on the lens structure and the input shapes) so that eager calls do not pay
+    op-by-op dispatch.
+    """
     x, y = _broadcast(x, y)
     shape = x.shape
 
@@ -140,7 +145,8 @@ def stack(profiles: list[LensProfile] | tuple[LensProfile, ...]) -> StackedLens:
         raise ValueError("stack() needs at least one profile")
     kinds = {type(p) for p in profiles}
     if len(kinds) != 1:
-        raise ValueError(f"stack() needs profiles of one type, got {sorted(k.__name__ for k in kinds)}")
+        names = sorted(k.__name__ for k in kinds)
+        raise ValueError(f"stack() needs profiles of one type, got {names}")
     try:
         stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *profiles)
     except ValueError as err:
