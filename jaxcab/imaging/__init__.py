@@ -1,0 +1,12 @@
+"""The instrument and data layer: what turns surface-brightness functions into pixels.
+
+- ``grid``: :class:`PixelGrid` (x right, y up, ``image[row=y, column=x]``, frame centred on
+  the lens), pixel <-> arcsec, windows, margin extension, supersampled sub-pixel centres.
+- ``psf``: :class:`GaussianPSF`; binning + PSF of a (cutout + margin) region as two matrices,
+  ``model = K_y @ S @ K_x.T`` (:class:`SeparableBlur`, :func:`blur_operator`); point sources
+  integrated exactly over pixels (:func:`point_source_basis`).
+- ``noise``: :class:`NoiseModel` (HST-like defaults), pixel variance, Poisson + background
+  noise realisations (vmapped), residual resampling for real data, SNR.
+- ``cutouts``: :class:`Cutout` windows, :func:`make_cutouts` (disjoint cutouts around the
+  quasar images), validation, stacking for vmap.
+"""
