@@ -7,6 +7,10 @@ Conventions: angles in arcsec; ``hessian`` returns ``(f_xx, f_xy, f_yx, f_yy)`` 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -53,3 +57,161 @@ def shear(lens: LensProfile, x: Coord, y: Coord) -> tuple[Field, Field]:
     """Shear components (gamma_1, gamma_2) = ((f_xx - f_yy) / 2, f_xy)."""
     f_xx, f_xy, f_yx, f_yy = hessian(lens, x, y)
     return 0.5 * (f_xx - f_yy), 0.5 * (f_xy + f_yx)
+
+
+class CurvedArcQuantities(NamedTuple):
+    """Curved Arc Basis quantities at image-plane points (paper §2.3), each of shape ``*shape``.
+
+    - ``lambda_rad``, ``lambda_tan``: signed radial and tangential stretches (inverse
+      eigenvalues of the Jacobian A). As lenstronomy, the tangential one belongs to the
+      smaller eigenvalue of A, 1 - kappa - |gamma|, and the radial one to 1 - kappa + |gamma|:
+      lambda_tan < 0 for saddle images, both < 0 inside the radial critical curve.
+    - ``phi_tan``: angle of e_tan (rad, CCW from +x, in (-pi, pi]). As lenstronomy, e_rad is
+      oriented away from the reference centre (default: the origin), e_rad . (theta - c) >= 0,
+      and e_tan is e_rad turned by +pi/2 (counter-clockwise).
+    - ``s_tan``: d phi_tan / d e_tan (1/arcsec), signed: > 0 when the centre of curvature
+      theta_c = theta - e_rad / s_tan lies on the side of the reference centre, as for arcs
+      around a lens at the origin; lenstronomy's ``curvature`` is |s_tan|.
+    - ``dtan_lambda_tan``: d lambda_tan / d e_tan (1/arcsec); lenstronomy's ``dtan_dtan`` is
+      ``dtan_lambda_tan / lambda_tan``.
+
+    Where the shear vanishes the eigenvectors are undefined: e_tan is then taken along +x (or
+    -x) so that the values stay finite.
+    """
+
+    lambda_rad: Field
+    lambda_tan: Field
+    phi_tan: Field
+    s_tan: Field
+    dtan_lambda_tan: Field
+
+
+def _kappa_gamma(lens: LensProfile, p: Array) -> Array:
+    """[kappa, gamma_1, gamma_2] at one point p = (x, y), from the autodiff Hessian."""
+
+    def alpha(q):
+        ax, ay = lens.deflection(q[0], q[1])
+        return jnp.stack([ax, ay])
+
+    h = jax.jacfwd(alpha)(p)
+    return jnp.stack(
+        [0.5 * (h[0, 0] + h[1, 1]), 0.5 * (h[0, 0] - h[1, 1]), 0.5 * (h[0, 1] + h[1, 0])]
+    )
+
+
+def _cab_point(lens: LensProfile, p: Array, c: Array) -> Array:
+    kg = _kappa_gamma(lens, p)
+    grad = jax.jacfwd(_kappa_gamma, argnums=1)(lens, p)  # (3, 2): d[kappa, g1, g2]/d(x, y)
+    kappa, g1, g2 = kg[0], kg[1], kg[2]
+    g_sq = g1**2 + g2**2
+    ok = g_sq > 0.0
+    g1s = jnp.where(ok, g1, 1.0)
+    g2s = jnp.where(ok, g2, 0.0)
+    gsq_s = jnp.where(ok, g_sq, 1.0)
+    gamma = jnp.where(ok, jnp.sqrt(gsq_s), 0.0)
+    lambda_rad = 1.0 / (1.0 - kappa + gamma)
+    lambda_tan = 1.0 / (1.0 - kappa - gamma)
+    # principal shear axis: eigenvector of A for 1 - kappa - |gamma|, i.e. +-e_tan
+    phi_g = 0.5 * jnp.arctan2(g2s, g1s)
+    t0 = jnp.stack([jnp.cos(phi_g), jnp.sin(phi_g)])
+    r0 = jnp.stack([-t0[1], t0[0]])
+    sign = jnp.where(jnp.dot(r0, p - c) < 0.0, -1.0, 1.0)
+    e_tan = -sign * t0  # e_rad = sign * r0 and e_tan = e_rad turned by +90 deg
+    grad_phi = jnp.where(ok, (g1s * grad[2] - g2s * grad[1]) / (2.0 * gsq_s), 0.0)
+    grad_gamma = jnp.where(ok, (g1s * grad[1] + g2s * grad[2]) / jnp.sqrt(gsq_s), 0.0)
+    grad_lambda_tan = lambda_tan**2 * (grad[0] + grad_gamma)
+    return jnp.stack(
+        [
+            lambda_rad,
+            lambda_tan,
+            jnp.arctan2(e_tan[1], e_tan[0]),
+            jnp.dot(e_tan, grad_phi),
+            jnp.dot(e_tan, grad_lambda_tan),
+        ]
+    )
+
+
+@eqx.filter_jit
+def _cab_points(lens: LensProfile, pts: Array, c: Array) -> Array:
+    # compiled once per lens structure and shape: eager vmap(jacfwd(jacfwd)) dispatches (and
+    # compiles) hundreds of primitives one by one
+    return jax.vmap(lambda p: _cab_point(lens, p, c))(pts)
+
+
+def curved_arc_quantities(
+    lens: LensProfile,
+    x: Coord,
+    y: Coord,
+    *,
+    center_x: float = 0.0,
+    center_y: float = 0.0,
+) -> CurvedArcQuantities:
+    """CAB quantities of any lens at image-plane points (see :class:`CurvedArcQuantities`).
+
+    Eigen-decomposition of the autodiff Jacobian in closed form (kappa, gamma) and derivatives
+    along e_tan by one more level of forward-mode autodiff. ``center_x``, ``center_y``
+    (arcsec) fix the orientation of e_rad (away from that point), as ``ra_0, dec_0`` in
+    lenstronomy's ``radial_tangential_stretch``. Vectorised over broadcast ``x``, ``y``.
+    """
+    x, y = _broadcast(x, y)
+    shape = x.shape
+    c = jnp.stack([jnp.asarray(center_x, jnp.float64), jnp.asarray(center_y, jnp.float64)])
+    pts = jnp.stack([x.ravel(), y.ravel()], axis=-1)
+    out = _cab_points(lens, pts, c)
+    return CurvedArcQuantities(*(out[:, i].reshape(shape) for i in range(5)))
+
+
+def finite_source_magnification(
+    lens: LensProfile,
+    x_img: Coord,
+    y_img: Coord,
+    fwhm: Coord,
+    *,
+    n_grid: int = 101,
+    n_sigma: float = 6.0,
+    signed: bool = False,
+) -> Field:
+    """Magnification of a circular Gaussian source (FWHM ``fwhm`` arcsec, source plane) centred
+    on the source position of each image, beta = ray_shoot(theta_img).
+
+    Each image is ray traced on an ``n_grid`` x ``n_grid`` grid aligned with its (e_tan, e_rad)
+    that spans +-``n_sigma`` sigma |lambda_tan| tangentially and +-(``n_sigma`` sigma
+    |lambda_rad| + |s_tan| L_tan² / 2) radially (the second term follows the bending of the
+    arc); the lensed surface brightness is summed and divided by the source's total flux.
+    The grid only sees the neighbourhood of the image, so the source must be small compared
+    with the image separations, and the grid grows without bound near a critical curve.
+
+    Returns |mu| (the flux ratio, positive) by default; ``signed=True`` multiplies by the
+    parity sign(det A) at the image. Shape: broadcast of ``x_img``, ``y_img``, ``fwhm``.
+    """
+    x_img, y_img = _broadcast(x_img, y_img)
+    fwhm = jnp.broadcast_to(jnp.asarray(fwhm, jnp.float64), x_img.shape)
+    mu = _finite_source_flat(lens, x_img.ravel(), y_img.ravel(), fwhm.ravel(), n_grid, n_sigma)
+    mu = mu.reshape(x_img.shape)
+    if signed:
+        mu = mu * jnp.sign(magnification(lens, x_img, y_img))
+    return mu
+
+
+@eqx.filter_jit
+def _finite_source_flat(lens, x_img, y_img, fwhm, n_grid: int, n_sigma: float):
+    cq = curved_arc_quantities(lens, x_img, y_img)
+    bx, by = ray_shoot(lens, x_img, y_img)
+    unit = jnp.linspace(-1.0, 1.0, n_grid)
+
+    def one(x0, y0, fw, lam_r, lam_t, phi_t, s_t, bx0, by0):
+        sigma = fw / (2.0 * jnp.sqrt(2.0 * jnp.log(2.0)))
+        half_t = n_sigma * sigma * jnp.abs(lam_t)
+        half_r = n_sigma * sigma * jnp.abs(lam_r) + 0.5 * jnp.abs(s_t) * half_t**2
+        et = jnp.stack([jnp.cos(phi_t), jnp.sin(phi_t)])
+        er = jnp.stack([jnp.sin(phi_t), -jnp.cos(phi_t)])
+        u = half_t * unit[:, None]
+        v = half_r * unit[None, :]
+        gx = x0 + u * et[0] + v * er[0]
+        gy = y0 + u * et[1] + v * er[1]
+        sx, sy = ray_shoot(lens, gx, gy)
+        surface = jnp.exp(-((sx - bx0) ** 2 + (sy - by0) ** 2) / (2.0 * sigma**2))
+        cell = (2.0 * half_t / (n_grid - 1)) * (2.0 * half_r / (n_grid - 1))
+        return jnp.sum(surface) * cell / (2.0 * jnp.pi * sigma**2)
+
+    return jax.vmap(one)(x_img, y_img, fwhm, *cq[:4], bx, by)

@@ -25,14 +25,18 @@ def _broadcast(x: ArrayLike, y: ArrayLike) -> tuple[Array, Array]:
     return jnp.broadcast_arrays(x, y)
 
 
-@eqx.filter_jit
-def _hessian_by_autodiff(lens: LensProfile, x: Array, y: Array):
+def _hessian_by_autodiff(lens: LensProfile, x: ArrayLike, y: ArrayLike):
     """(f_xx, f_xy, f_yx, f_yy) with f_ij = d alpha_i / d theta_j, by forward-mode autodiff.
 
-    Jitted (keyed on the lens structure and the input shapes) so that eager calls do not pay
-    op-by-op dispatch.
+    Jitted (keyed on the lens structure and the input shapes; coordinates are made arrays
+    first so that new values do not recompile) so that eager calls skip op-by-op dispatch.
     """
     x, y = _broadcast(x, y)
+    return _hessian_jit(lens, x, y)
+
+
+@eqx.filter_jit
+def _hessian_jit(lens: LensProfile, x: Array, y: Array):
     shape = x.shape
 
     def alpha(p):

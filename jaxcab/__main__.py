@@ -1,0 +1,3 @@
+from jaxcab.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,120 @@
+"""Singular isothermal ellipsoid (SIE).
+
+Convention (as lenstronomy ``SIE`` and ``EPL`` with ``gamma = 2``, i.e. the paper's EPL at t = 1)::
+
+    kappa = theta_E / (2 sqrt(q x1² + x2² / q)),
+
+with (x1, x2) the offsets from the centre rotated so that x1 lies along the major axis, at
+angle ``phi`` counter-clockwise from +x. With ``b = theta_E sqrt(q)`` and
+``psi = sqrt(q² x1² + x2²)``, the deflection in the rotated frame is (Kormann et al. 1994)::
+
+    alpha_1 = b / sqrt(1 - q²) * atan(sqrt(1 - q²) x1 / psi)
+    alpha_2 = b / sqrt(1 - q²) * atanh(sqrt(1 - q²) x2 / psi)
+
+written here with one real function ``_h(s, z)`` (``atan(sqrt(s) z) / sqrt(s)`` continued to
+``atanh`` for s < 0 and to its Taylor series near s = 0), so the same code is exact at q = 1
+and analytic in q across q = 1: q > 1 is an SIE with axis ratio 1/q rotated by pi/2. The
+public :class:`SIE` restricts q to (0, 1]; the curved-arc model uses q > 1 internally.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from jaxcab._checks import as_float, check_range
+from jaxcab.mass.base import LensProfile, _broadcast
+
+# |s| below which atan(sqrt(s) z)/sqrt(s) is replaced by its series: at |s z²| <= 1e-3 six
+# terms are exact to ~1e-19 and the closed form would lose ~3 digits in d/ds by cancellation.
+_S_SERIES = 1e-3
+
+Coord = Float[ArrayLike, "*shape"]
+Field = Float[Array, "*shape"]
+
+
+def _h(s: Array, z: Array) -> Array:
+    """atan(sqrt(s) z) / sqrt(s) for real s (atanh branch for s < 0), analytic in s at 0.
+
+    Needs ``s z² > -1`` (true for the SIE, where |z| <= 1 on the atanh branch).
+    """
+    pos = s > _S_SERIES
+    neg = s < -_S_SERIES
+    small = ~(pos | neg)
+    rs_pos = jnp.sqrt(jnp.where(pos, s, 1.0))
+    rs_neg = jnp.sqrt(jnp.where(neg, -s, 1.0))
+    z_neg = jnp.where(neg, z, 0.0)
+    f_pos = jnp.arctan(rs_pos * z) / rs_pos
+    f_neg = jnp.arctanh(rs_neg * z_neg) / rs_neg
+    u = -jnp.where(small, s, 0.0) * z**2
+    series = z * (1.0 + u * (1 / 3 + u * (1 / 5 + u * (1 / 7 + u * (1 / 9 + u * (1 / 11))))))
+    return jnp.where(pos, f_pos, jnp.where(neg, f_neg, series))
+
+
+def sie_deflection_rotated(x1: Array, x2: Array, b: Array, q2: Array) -> tuple[Array, Array]:
+    """SIE deflection in its own frame, kappa = b / (2 sqrt(q² x1² + x2²)), for any q² > 0.
+
+    ``b`` may have either sign (the deflection is linear in it). At the centre the deflection
+    is set to 0 (its limit depends on the direction); values and gradients stay finite.
+    """
+    psi2 = q2 * x1**2 + x2**2
+    ok = psi2 > 0.0
+    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
+    z1 = jnp.where(ok, x1 / psi, 0.0)
+    z2 = jnp.where(ok, x2 / psi, 0.0)
+    s = 1.0 - q2
+    return b * _h(s, z1), b * _h(-s, z2)
+
+
+def _rotate(dx, dy, phi):
+    c, s = jnp.cos(phi), jnp.sin(phi)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _unrotate(a1, a2, phi):
+    c, s = jnp.cos(phi), jnp.sin(phi)
+    return c * a1 - s * a2, s * a1 + c * a2
+
+
+class SIE(LensProfile):
+    """Singular isothermal ellipsoid, kappa = theta_E / (2 sqrt(q x1² + x2²/q)).
+
+    Fields: ``theta_E`` (arcsec, > 0), ``q`` (minor/major axis ratio in (0, 1]), ``phi``
+    (major-axis position angle, rad, CCW from +x), ``center_x``, ``center_y`` (arcsec).
+    Same theta_E convention as lenstronomy ``SIE``/``EPL`` (gamma = 2). Exact at q = 1 (SIS).
+    The potential is ``psi = (theta - centre) . alpha`` (isothermal, zero at the centre).
+    """
+
+    theta_E: float = eqx.field(converter=as_float)
+    q: float = eqx.field(converter=as_float)
+    phi: float = eqx.field(converter=as_float)
+    center_x: float = eqx.field(converter=as_float, default=0.0)
+    center_y: float = eqx.field(converter=as_float, default=0.0)
+
+    def __check_init__(self):
+        check_range("theta_E", self.theta_E, 0.0, lo_open=True, owner="SIE")
+        check_range("q", self.q, 0.0, 1.0, lo_open=True, owner="SIE")
+        check_range("phi", self.phi, owner="SIE")
+        check_range("center_x", self.center_x, owner="SIE")
+        check_range("center_y", self.center_y, owner="SIE")
+
+    def _local(self, x, y):
+        x, y = _broadcast(x, y)
+        return _rotate(x - self.center_x, y - self.center_y, self.phi)
+
+    def deflection(self, x: Coord, y: Coord) -> tuple[Field, Field]:
+        x1, x2 = self._local(x, y)
+        a1, a2 = sie_deflection_rotated(x1, x2, self.theta_E * jnp.sqrt(self.q), self.q**2)
+        return _unrotate(a1, a2, self.phi)
+
+    def potential(self, x: Coord, y: Coord) -> Field:
+        x1, x2 = self._local(x, y)
+        a1, a2 = sie_deflection_rotated(x1, x2, self.theta_E * jnp.sqrt(self.q), self.q**2)
+        return x1 * a1 + x2 * a2
+
+    def convergence(self, x: Coord, y: Coord) -> Field:
+        x1, x2 = self._local(x, y)
+        r2 = self.q * x1**2 + x2**2 / self.q
+        ok = r2 > 0.0
+        return jnp.where(ok, 0.5 * self.theta_E / jnp.sqrt(jnp.where(ok, r2, 1.0)), jnp.inf)

@@ -1,0 +1,409 @@
+"""CAB deflectors and the CAB quantities of any lens (paper §2.3)."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from lenstronomy.LensModel.lens_model import LensModel
+from lenstronomy.LensModel.lens_model_extensions import LensModelExtensions
+from lenstronomy.LensModel.Profiles.curved_arc_tan_diff import CurvedArcTanDiff
+from lenstronomy.Util.param_util import ellipticity2phi_q, phi_q2_ellipticity
+
+from jaxcab import lensing
+from jaxcab.mass.base import StackedLens, stack
+from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
+from jaxcab.mass.shear import Shear
+from jaxcab.mass.sie import SIE
+
+LT_SIS = LensModel(["CURVED_ARC_SIS_MST"])
+LT_SIE = LensModel(["CURVED_ARC_TAN_DIFF"])
+
+
+def _jitted(fun):
+    """jit once (eager vmap(jacfwd) re-traces on every call); coordinates as arrays, since
+    filter_jit would treat Python floats as static and recompile for every value."""
+    compiled = eqx.filter_jit(fun)
+    return lambda lens, x, y: compiled(lens, jnp.asarray(x, float), jnp.asarray(y, float))
+
+
+HESS = _jitted(lensing.hessian)
+RAY = _jitted(lensing.ray_shoot)
+MAG = _jitted(lensing.magnification)
+NAMES = ["x0", "y0", "lambda_rad", "lambda_tan", "s_tan", "phi_tan", "dtan_lambda_tan"]
+
+
+def _draw(rng, s_sign=1.0, saddle=False, dtan=None):
+    lam_rad = rng.uniform(0.7, 1.4)
+    lam_tan = -rng.uniform(1.5, 8.0) if saddle else rng.uniform(1.5, 8.0)
+    return dict(
+        x0=rng.uniform(-1.5, 1.5),
+        y0=rng.uniform(-1.5, 1.5),
+        lambda_rad=lam_rad,
+        lambda_tan=lam_tan,
+        s_tan=s_sign * rng.uniform(0.4, 1.5),
+        phi_tan=rng.uniform(-np.pi, np.pi),
+        dtan_lambda_tan=rng.uniform(-1.0, 1.0) * abs(lam_tan) if dtan is None else dtan,
+        alpha0_x=0.0,
+        alpha0_y=0.0,
+    )
+
+
+def _lt_kwargs(p, tan_diff=True):
+    s = np.sign(p["s_tan"])
+    kw = dict(
+        tangential_stretch=p["lambda_tan"],
+        radial_stretch=p["lambda_rad"],
+        curvature=abs(p["s_tan"]),
+        direction=p["phi_tan"] - s * np.pi / 2,
+        center_x=p["x0"],
+        center_y=p["y0"],
+    )
+    if tan_diff:
+        kw["dtan_dtan"] = s * p["dtan_lambda_tan"] / p["lambda_tan"]
+    return kw
+
+
+def _sis(p):
+    return CurvedArcSIS(**{k: v for k, v in p.items() if k != "dtan_lambda_tan"})
+
+
+def _points(rng, p, n=30, r=0.6):
+    return p["x0"] + rng.uniform(-r, r, n), p["y0"] + rng.uniform(-r, r, n)
+
+
+def _lens():
+    return SIE(1.2, 0.7, 0.4, 0.03, -0.02) + Shear(0.05, 1.1)
+
+
+def _lt_lens():
+    e1, e2 = phi_q2_ellipticity(0.4, 0.7)
+    g = 0.05
+    # EPL(gamma = 2) = SIE with an analytic Hessian (lenstronomy's SIE one is finite differences,
+    # too noisy for the further finite differences of curved_arc_estimate)
+    return LensModel(["EPL", "SHEAR"]), [
+        dict(theta_E=1.2, gamma=2.0, e1=e1, e2=e2, center_x=0.03, center_y=-0.02),
+        dict(gamma1=g * np.cos(2.2), gamma2=g * np.sin(2.2)),
+    ]
+
+
+# image-plane points around the lens (minima and saddles, away from critical curves)
+POINTS = [(1.1, 0.5), (-0.3, -1.2), (-1.3, 0.4), (0.5, 1.4), (1.6, -0.9)]
+
+
+@pytest.mark.parametrize("s_sign", [1.0, -1.0])
+@pytest.mark.parametrize("saddle", [False, True])
+def test_sis_vs_lenstronomy(rng, s_sign, saddle):
+    p = _draw(rng, s_sign, saddle)
+    x, y = _points(rng, p)
+    model = _sis(p)
+    kw = [_lt_kwargs(p, tan_diff=False)]
+    # lenstronomy's SIS + convergence sheet is analytic, Hessian included
+    np.testing.assert_allclose(model.deflection(x, y), LT_SIS.alpha(x, y, kw), atol=1e-12)
+    np.testing.assert_allclose(model.potential(x, y), LT_SIS.potential(x, y, kw), atol=1e-12)
+    np.testing.assert_allclose(
+        np.array(HESS(model, x, y)), np.array(LT_SIS.hessian(x, y, kw)), atol=1e-10
+    )
+
+
+@pytest.mark.parametrize("s_sign", [1.0, -1.0])
+@pytest.mark.parametrize("saddle", [False, True])
+def test_sie_vs_lenstronomy(rng, s_sign, saddle):
+    p = _draw(rng, s_sign, saddle)
+    x, y = _points(rng, p)
+    model = CurvedArcSIE(**p)
+    kw = [_lt_kwargs(p)]
+    # lenstronomy's SIE is an NIE with a 1e-10 core: 1e-8; its Hessian is finite differences
+    np.testing.assert_allclose(model.deflection(x, y), LT_SIE.alpha(x, y, kw), atol=1e-8)
+    np.testing.assert_allclose(model.potential(x, y), LT_SIE.potential(x, y, kw), atol=1e-8)
+    h_lt = np.array(LT_SIE.hessian(x, y, kw))
+    np.testing.assert_allclose(
+        np.array(HESS(model, x, y)), h_lt, rtol=1e-4, atol=1e-4 * np.abs(h_lt).max()
+    )
+    # the SIE parameters themselves (lenstronomy's stretch2sie_mst)
+    theta_e, e1, e2, _, cx, cy = CurvedArcTanDiff.stretch2sie_mst(**kw[0])
+    te, q, phi, mcx, mcy = model.sie_parameters()
+    phi_lt, q_lt = ellipticity2phi_q(e1, e2)
+    np.testing.assert_allclose([te, q, mcx, mcy], [theta_e, q_lt, cx, cy], rtol=1e-12, atol=1e-12)
+    assert abs(np.sin(phi - phi_lt)) < 1e-10  # same major axis (mod pi)
+
+
+def test_sie_at_zero_dtan_is_sis(rng):
+    p = _draw(rng, dtan=0.0)
+    x, y = _points(rng, p)
+    np.testing.assert_allclose(
+        CurvedArcSIE(**p).deflection(x, y), LT_SIS.alpha(x, y, [_lt_kwargs(p, False)]), atol=1e-13
+    )
+    np.testing.assert_allclose(
+        CurvedArcSIE(**p).potential(x, y), _sis(p).potential(x, y), atol=1e-13
+    )
+
+
+def _as_jnp(p):
+    return {k: jnp.float64(v) for k, v in p.items()}
+
+
+def _scalar_sie(d):
+    model = CurvedArcSIE(**{k: d[k] for k in NAMES}, alpha0_x=d["alpha0_x"], alpha0_y=d["alpha0_y"])
+    ax, ay = model.deflection(d["x"], d["y"])
+    return 0.7 * ax - 1.3 * ay + model.potential(d["x"], d["y"])
+
+
+def _scalar_sis(d):
+    names = [n for n in NAMES if n != "dtan_lambda_tan"]
+    model = CurvedArcSIS(**{k: d[k] for k in names}, alpha0_x=d["alpha0_x"], alpha0_y=d["alpha0_y"])
+    ax, ay = model.deflection(d["x"], d["y"])
+    return 0.7 * ax - 1.3 * ay + model.potential(d["x"], d["y"])
+
+
+def _fd_check(fun, params, names, h=1e-6, rtol=1e-6, atol=1e-8):
+    grads = jax.grad(fun)(params)
+    for name in names:
+        up = dict(params, **{name: params[name] + h})
+        dn = dict(params, **{name: params[name] - h})
+        fd = (fun(up) - fun(dn)) / (2 * h)
+        np.testing.assert_allclose(grads[name], fd, rtol=rtol, atol=atol, err_msg=name)
+
+
+@pytest.mark.parametrize("dtan", [None, 0.0])
+@pytest.mark.parametrize("saddle", [False, True])
+def test_gradients_vs_finite_differences(rng, dtan, saddle):
+    p = _draw(rng, rng.choice([-1.0, 1.0]), saddle, dtan)
+    p.update(alpha0_x=0.1, alpha0_y=-0.2, x=p["x0"] + 0.3, y=p["y0"] - 0.2)
+    p = _as_jnp(p)
+    names = NAMES + ["alpha0_x", "alpha0_y", "x", "y"]
+    # at dtan = 0 the central difference straddles both signs of the ellipticity
+    _fd_check(_scalar_sie, p, names)
+    _fd_check(_scalar_sis, p, [n for n in names if n != "dtan_lambda_tan"])
+
+
+def test_smooth_through_zero_dtan(rng):
+    p = _as_jnp(_draw(rng, dtan=0.0))
+    p.update(x=p["x0"] + 0.4, y=p["y0"] + 0.1)
+
+    def f(d):
+        return CurvedArcSIE(**{k: d[k] for k in NAMES}).deflection(d["x"], d["y"])[0]
+
+    g0 = jax.grad(f)(p)["dtan_lambda_tan"]
+    for h in (1e-9, 1e-6, 1e-4):
+        up, dn = dict(p, dtan_lambda_tan=h), dict(p, dtan_lambda_tan=-h)
+        # value continuous, slope the same on both sides (the sgn() is analytic here)
+        if h >= 1e-6:  # below, the difference quotient is round-off
+            np.testing.assert_allclose((f(up) - f(dn)) / (2 * h), g0, rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(jax.grad(f)(up)["dtan_lambda_tan"], g0, rtol=1e-3, atol=1e-9)
+        np.testing.assert_allclose(jax.grad(f)(dn)["dtan_lambda_tan"], g0, rtol=1e-3, atol=1e-9)
+
+
+def test_finite_at_centre_of_curvature(rng):
+    p = _as_jnp(_draw(rng))
+    _, _, _, cx, cy = CurvedArcSIE(**p).sie_parameters()
+    d = dict(p, x=cx, y=cy)
+    for fun in (_scalar_sie, _scalar_sis):
+        assert np.isfinite(fun(d))
+        assert all(np.isfinite(v) for v in jax.tree.leaves(jax.grad(fun)(d)))
+
+
+def _canonical(c):
+    """Map (phi_tan, s_tan, dtan) to the representative with s_tan > 0 (both eigenvectors flip)."""
+    flip = np.sign(c[3])
+    return np.array(
+        [c[0], c[1], np.angle(np.exp(1j * (c[2] + (flip < 0) * np.pi))), flip * c[3], flip * c[4]]
+    )
+
+
+@pytest.mark.parametrize("s_sign", [1.0, -1.0])
+@pytest.mark.parametrize("saddle", [False, True])
+def test_quantities_of_model_are_its_parameters(rng, s_sign, saddle):
+    p = _draw(rng, s_sign, saddle)
+    model = CurvedArcSIE(**p)
+    c = lensing.curved_arc_quantities(model, p["x0"], p["y0"])
+    want = [p["lambda_rad"], p["lambda_tan"], p["phi_tan"], p["s_tan"], p["dtan_lambda_tan"]]
+    np.testing.assert_allclose(_canonical(np.array(c)), _canonical(np.array(want)), atol=1e-10)
+    mu = MAG(model, p["x0"], p["y0"])
+    np.testing.assert_allclose(mu, p["lambda_rad"] * p["lambda_tan"], rtol=1e-12)
+    np.testing.assert_allclose(model.deflection(p["x0"], p["y0"]), [0.0, 0.0], atol=1e-14)
+
+
+def test_quantities_vs_lenstronomy():
+    lens = _lens()
+    lm, kw = _lt_lens()
+    ext = LensModelExtensions(lm)
+    xs, ys = np.array(POINTS).T
+    c = lensing.curved_arc_quantities(lens, xs, ys)
+    for i, (x, y) in enumerate(POINTS):
+        # lenstronomy: forward finite differences; a 1e-5 step gives ~1e-5 relative errors
+        est = ext.curved_arc_estimate(x, y, kw, smoothing_3rd=1e-5, tan_diff=True)
+        assert c.s_tan[i] > 0  # centre of curvature on the lens side for these points
+        np.testing.assert_allclose(c.lambda_rad[i], est["radial_stretch"], rtol=1e-6)
+        np.testing.assert_allclose(c.lambda_tan[i], est["tangential_stretch"], rtol=1e-6)
+        dphi = np.angle(np.exp(1j * (c.phi_tan[i] - np.pi / 2 - est["direction"])))
+        assert abs(dphi) < 1e-6
+        np.testing.assert_allclose(c.s_tan[i], est["curvature"], rtol=1e-4)
+        np.testing.assert_allclose(
+            c.dtan_lambda_tan[i] / c.lambda_tan[i], est["dtan_dtan"], rtol=1e-4, atol=1e-5
+        )
+        # radial eigenvector orientation rule (away from the origin), and e_tan = e_rad + 90 deg
+        _, _, vr1, vr2, vt1, vt2 = ext.radial_tangential_stretch(x, y, kw)
+        np.testing.assert_allclose(
+            [np.cos(c.phi_tan[i]), np.sin(c.phi_tan[i])], [vt1, vt2], atol=1e-6
+        )
+    # vectorised over any shape: equals the pointwise values
+    c2 = lensing.curved_arc_quantities(lens, xs[:4].reshape(2, 2), ys[:4].reshape(2, 2))
+    for a, b in zip(c2, c, strict=True):
+        assert a.shape == (2, 2)
+        np.testing.assert_allclose(a.ravel(), b[:4], rtol=1e-13)
+    mu = MAG(lens, xs, ys)
+    np.testing.assert_allclose(c.lambda_rad * c.lambda_tan, mu, rtol=1e-12)
+
+
+def test_quantities_gradients_vs_finite_differences():
+    """d(CAB quantities)/d(lens parameters and position), as a fit of a macromodel needs."""
+    p0 = dict(theta_E=1.2, q=0.7, phi=0.4, gamma=0.05, x=1.1, y=0.5)
+    p0 = {k: jnp.float64(v) for k, v in p0.items()}
+
+    def quantities(d):
+        lens = SIE(d["theta_E"], d["q"], d["phi"], 0.03, -0.02) + Shear(d["gamma"], 1.1)
+        c = lensing.curved_arc_quantities(lens, d["x"], d["y"])
+        return jnp.stack([c.lambda_rad, c.lambda_tan, c.phi_tan, c.s_tan, c.dtan_lambda_tan])
+
+    jac = jax.jacfwd(quantities)(p0)
+    h = 1e-5
+    for name in p0:
+        fd = (
+            quantities(dict(p0, **{name: p0[name] + h}))
+            - quantities(dict(p0, **{name: p0[name] - h}))
+        ) / (2 * h)
+        np.testing.assert_allclose(jac[name], fd, rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+def _round_trip(lens, x0, y0):
+    model = CurvedArcSIE.from_lens(lens, x0, y0)
+    c_lens = np.array(lensing.curved_arc_quantities(lens, x0, y0))
+    c_model = np.array(lensing.curved_arc_quantities(model, x0, y0))
+    np.testing.assert_allclose(c_model, c_lens, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(
+        np.array(HESS(model, x0, y0)),
+        np.array(HESS(lens, x0, y0)),
+        atol=1e-10,
+    )
+    np.testing.assert_allclose(RAY(model, x0, y0), RAY(lens, x0, y0), atol=1e-13)
+    # near theta0 the source positions agree to second order: error(d) ~ d², ratio 4 on halving
+    c = c_lens
+    et = np.array([np.cos(c[2]), np.sin(c[2])])
+    er = np.array([np.sin(c[2]), -np.cos(c[2])])
+    for direction in (et, er, (et + er) / np.sqrt(2)):
+        errs = []
+        for d in (2e-3, 1e-3):
+            bm = np.array(RAY(model, x0 + d * direction[0], y0 + d * direction[1]))
+            bl = np.array(RAY(lens, x0 + d * direction[0], y0 + d * direction[1]))
+            errs.append(np.linalg.norm(bm - bl))
+        # (an isothermal lens can even match to third order: ratio 8)
+        assert errs[0] / errs[1] > 3.5 or errs[0] < 1e-12
+    # and the curved-arc SIS from the same lens shares everything but dtan_lambda_tan
+    sis = CurvedArcSIS.from_lens(lens, x0, y0)
+    c_sis = np.array(lensing.curved_arc_quantities(sis, x0, y0))
+    np.testing.assert_allclose(c_sis[:4], c_lens[:4], rtol=1e-8, atol=1e-8)
+    assert abs(c_sis[4]) < 1e-10
+
+
+@pytest.mark.parametrize("point", POINTS[:3])
+def test_round_trip_sie_shear(point):
+    _round_trip(_lens(), *point)
+
+
+def test_round_trip_epl_shear_multipole():
+    from jaxcab.mass.epl import EPL
+    from jaxcab.mass.multipoles import EllipticalMultipole
+
+    lens = (
+        EPL(1.1, 0.9, 0.75, 0.3, 0.02, 0.01)
+        + Shear(0.06, -0.4)
+        + EllipticalMultipole(4, 0.01, 0.2, 0.75, 0.3, 1.1, 0.02, 0.01)
+    )
+    for point in POINTS[:2]:
+        _round_trip(lens, *point)
+
+
+def test_jit_equals_eager_and_vmap_over_stack(rng):
+    models = [CurvedArcSIE(**_draw(rng, saddle=bool(i % 2))) for i in range(4)]
+    x, y = rng.uniform(-1.5, 1.5, (2, 12))
+
+    @eqx.filter_jit
+    def defl(m, x, y):
+        return m.deflection(x, y)
+
+    for m in models:
+        np.testing.assert_allclose(defl(m, x, y), m.deflection(x, y), atol=1e-13)
+    stacked = stack(models)
+    per = jax.vmap(lambda m: m.deflection(x, y))(stacked.profiles)
+    for i, m in enumerate(models):
+        np.testing.assert_allclose(np.array(per)[:, i], m.deflection(x, y), atol=1e-13)
+    np.testing.assert_allclose(
+        stacked.deflection(x, y), np.sum([m.deflection(x, y) for m in models], axis=0), atol=1e-12
+    )
+    # from_lens with arrays of theta0 builds the same batched model
+    lens = _lens()
+    xs, ys = np.array(POINTS[:4]).T
+    batched = CurvedArcSIE.from_lens(lens, xs, ys)
+    looped = stack([CurvedArcSIE.from_lens(lens, a, b) for a, b in POINTS[:4]])
+    np.testing.assert_allclose(
+        StackedLens(batched).deflection(x, y), looped.deflection(x, y), atol=1e-12
+    )
+    # jitted CAB quantities equal eager
+    cq = eqx.filter_jit(lensing.curved_arc_quantities)(lens, xs, ys)
+    np.testing.assert_allclose(
+        np.array(cq), np.array(lensing.curved_arc_quantities(lens, xs, ys)), atol=1e-13
+    )
+
+
+@pytest.mark.parametrize("name", ["lambda_rad", "lambda_tan", "s_tan"])
+@pytest.mark.parametrize("bad", [0.0, np.nan, np.inf])
+def test_bad_input(rng, name, bad):
+    p = _draw(rng)
+    with pytest.raises(ValueError, match=name):
+        CurvedArcSIE(**dict(p, **{name: bad}))
+    with pytest.raises(ValueError, match=name):
+        _sis(dict(p, **{name: bad}))
+
+
+@pytest.mark.parametrize("name", ["x0", "phi_tan", "dtan_lambda_tan", "alpha0_x"])
+def test_bad_input_nonfinite(rng, name):
+    with pytest.raises(ValueError, match=name):
+        CurvedArcSIE(**dict(_draw(rng), **{name: np.nan}))
+
+
+def test_negative_stretches_allowed(rng):
+    p = dict(_draw(rng, -1.0, saddle=True), lambda_rad=-0.8)
+    assert np.all(np.isfinite(CurvedArcSIE(**p).deflection(0.1, 0.2)))
+
+
+def test_finite_source_magnification_point_limit():
+    lens = _lens()
+    xs, ys = np.array(POINTS).T
+    mu_ps = np.abs(np.array(MAG(lens, xs, ys)))
+    errs = []
+    for fwhm in (1e-3, 3e-4):
+        mu = lensing.finite_source_magnification(lens, xs, ys, fwhm)
+        errs.append(np.abs(mu / mu_ps - 1))
+    # the finite-source correction is O(fwhm²) (~1e-4 at 1e-3" for lambda_tan ~ 10)
+    assert np.max(errs[0]) < 2e-4
+    assert np.max(errs[1]) < 2e-5
+    np.testing.assert_allclose(errs[0] / errs[1], (1e-3 / 3e-4) ** 2, rtol=0.15)
+    signed = lensing.finite_source_magnification(lens, xs, ys, 1e-3, signed=True)
+    np.testing.assert_array_equal(np.sign(signed), np.sign(MAG(lens, xs, ys)))
+
+
+def test_finite_source_magnification_vs_lenstronomy():
+    lens = _lens()
+    lm, kw = _lt_lens()
+    xs, ys = np.array(POINTS).T
+    fwhm = 0.01  # finite-source corrections of 0.1 - 1 % here
+    sigma = fwhm / (2 * np.sqrt(2 * np.log(2)))
+    # brute force on a square 0.5" grid of 1 mas pixels, wide enough for the lensed Gaussian
+    # and small enough to miss the other images
+    ref = LensModelExtensions(lm).magnification_finite(
+        xs, ys, kw, source_sigma=sigma, window_size=0.5, grid_number=500
+    )
+    mu = eqx.filter_jit(lensing.finite_source_magnification)(lens, xs, ys, fwhm)
+    np.testing.assert_allclose(mu, ref, rtol=5e-5)
+    assert np.max(np.abs(mu / np.abs(MAG(lens, xs, ys)) - 1)) > 1e-3
