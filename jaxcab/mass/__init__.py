@@ -1,1 +1,1 @@
-"""Mass profiles (one family a module) and their composition."""
+"""Mass profiles (one family a module) and their composition; re-exported by ``jaxcab``."""
