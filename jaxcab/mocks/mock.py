@@ -1,0 +1,224 @@
+"""The :class:`Mock` container: data, instrument, cutouts and all truth; one-file storage.
+
+A mock is saved as one ``.npz`` file (numpy arrays) holding a JSON metadata string (format
+version, instrument, cutouts, truth parameters). Loading what was saved gives identical
+arrays; a corrupt, truncated or foreign file raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxcab.imaging.cutouts import Cutout
+from jaxcab.imaging.grid import PixelGrid
+from jaxcab.imaging.noise import NoiseModel, add_noise
+from jaxcab.imaging.psf import GaussianPSF
+from jaxcab.lensing import CurvedArcQuantities
+from jaxcab.mocks.lens_sampling import MockLensParams
+from jaxcab.mocks.sources import RealGalaxyParams, SersicSourceParams
+from jaxcab.mocks.subhalo import SubhaloParams
+
+FORMAT = "jaxcab-mock"
+FORMAT_VERSION = 1
+
+_TRUTH_ARRAYS = (
+    "beta",
+    "x_images",
+    "y_images",
+    "point_magnification",
+    "magnification",
+    "observed_magnification",
+    "log_flux_ratios",
+    "observed_log_flux_ratios",
+    "point_source_amp",
+    "p_tot",
+)
+_IMAGE_ARRAYS = ("data", "model", "arc_model", "point_source_model", "noise_map")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Truth:
+    """Everything true about a mock.
+
+    - ``lens_params`` (smooth EPL + shear [+ multipoles]), ``subhalo`` (or None), ``source``
+      (real-galaxy or Sérsic host parameters), ``quasar_flux`` (source-plane, counts/s);
+    - ``beta`` (2,) source position; ``x_images``, ``y_images`` (4,) image positions (arcsec) of
+      the smooth lens, in :func:`jaxcab.solve.solve_lens_equation` order;
+    - ``point_magnification`` (4,) signed point-source mu of the smooth lens;
+      ``magnification`` (4,) finite-source |mu| of the smooth lens and
+      ``observed_magnification`` (4,) with the subhalo (equal without one);
+    - ``log_flux_ratios`` (6,) F_ij without subhalo, ``observed_log_flux_ratios`` (6,) with it;
+    - ``curved_arc`` the CAB quantities of the smooth lens at each image (arrays of 4);
+    - ``point_source_amp`` (4,) the quasar image fluxes in the data (= quasar_flux x observed
+      |mu|); ``configuration`` label; ``p_tot`` (4,) lensing information per cutout.
+    """
+
+    lens_params: MockLensParams
+    subhalo: SubhaloParams | None
+    source: RealGalaxyParams | SersicSourceParams
+    quasar_flux: float
+    beta: np.ndarray
+    x_images: np.ndarray
+    y_images: np.ndarray
+    point_magnification: np.ndarray
+    magnification: np.ndarray
+    observed_magnification: np.ndarray
+    log_flux_ratios: np.ndarray
+    observed_log_flux_ratios: np.ndarray
+    curved_arc: CurvedArcQuantities
+    point_source_amp: np.ndarray
+    configuration: str
+    p_tot: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Mock:
+    """A simulated quad: one noisy image ``data`` (ny, nx) with its noiseless ``model``, the
+    extended ``arc_model`` and ``point_source_model``, the ``noise_map`` (rms of the noiseless
+    model), the instrument (``frame``, ``psf``, ``noise``, ``supersampling``), the ``cutouts``,
+    the ``truth``, and its provenance (``case``, ``seed``, ``settings``). ``p_min`` and
+    ``snr_arc`` are the data-quality metrics of Appendix A."""
+
+    data: np.ndarray
+    model: np.ndarray
+    arc_model: np.ndarray
+    point_source_model: np.ndarray
+    noise_map: np.ndarray
+    frame: PixelGrid
+    psf: GaussianPSF
+    noise: NoiseModel
+    supersampling: int
+    cutouts: tuple[Cutout, ...]
+    truth: Truth
+    case: str
+    seed: int
+    p_min: float
+    snr_arc: float
+    settings: dict[str, Any]
+
+    # -- the true model ---------------------------------------------------------------------
+    @property
+    def smooth_lens(self):
+        """The true lens without subhalo (EPL + shear [+ multipoles])."""
+        return self.truth.lens_params.lens()
+
+    @property
+    def lens(self):
+        """The true lens object, subhalo included."""
+        lens = self.smooth_lens
+        if self.truth.subhalo is not None:
+            lens = lens + self.truth.subhalo.lens()
+        return lens
+
+    @property
+    def source_light(self):
+        return self.truth.source.light()
+
+    def noise_realizations(self, n: int, key=None) -> jax.Array:
+        """``n`` new noisy images (n, ny, nx) of the noiseless model (the paper's resampled
+        noise maps; key default: derived from the mock's seed)."""
+        key = jax.random.PRNGKey(self.seed + 1_000_003) if key is None else key
+        return add_noise(key, self.model, self.noise, n)
+
+    # -- storage ----------------------------------------------------------------------------
+    def _metadata(self) -> dict[str, Any]:
+        t = self.truth
+        return {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "case": self.case,
+            "seed": int(self.seed),
+            "p_min": float(self.p_min),
+            "snr_arc": float(self.snr_arc),
+            "settings": self.settings,
+            "frame": {"nx": self.frame.nx, "ny": self.frame.ny,
+                      "pixel_scale": float(self.frame.pixel_scale),
+                      "origin": [float(v) for v in self.frame.origin]},
+            "psf": {"sigma": float(self.psf.sigma), "truncation": float(self.psf.truncation)},
+            "noise": {"sigma_bkg": float(self.noise.sigma_bkg), "t_exp": float(self.noise.t_exp)},
+            "supersampling": int(self.supersampling),
+            "cutouts": [[c.row0, c.col0, c.ny, c.nx] for c in self.cutouts],
+            "truth": {
+                "lens_params": t.lens_params.to_dict(),
+                "subhalo": None if t.subhalo is None else t.subhalo.to_dict(),
+                "source_kind": "real" if isinstance(t.source, RealGalaxyParams) else "sersic",
+                "source": t.source.to_dict(),
+                "quasar_flux": float(t.quasar_flux),
+                "configuration": t.configuration,
+            },
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the mock to one ``.npz`` file (arrays + JSON metadata); returns the path."""
+        path = Path(path)
+        arrays = {k: np.asarray(getattr(self, k)) for k in _IMAGE_ARRAYS}
+        arrays.update({f"truth.{k}": np.asarray(getattr(self.truth, k)) for k in _TRUTH_ARRAYS})
+        for name, value in self.truth.curved_arc._asdict().items():
+            arrays[f"truth.curved_arc.{name}"] = np.asarray(value)
+        arrays["metadata"] = np.array(json.dumps(self._metadata()))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Mock:
+        """Read a mock written by :meth:`save`; ``ValueError`` for a corrupt or foreign file."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"no mock file at {path}")
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+            meta = json.loads(str(arrays.pop("metadata")))
+        except (zipfile.BadZipFile, OSError, EOFError, KeyError, json.JSONDecodeError,
+                ValueError) as err:
+            raise ValueError(f"{path} is not a readable jaxcab mock file ({err})") from err
+        if meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
+            raise ValueError(
+                f"{path}: format {meta.get('format')!r} v{meta.get('version')!r}, "
+                f"expected {FORMAT!r} v{FORMAT_VERSION}"
+            )
+        try:
+            return cls._from_parts(arrays, meta)
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"{path} is missing mock content ({err})") from err
+
+    @classmethod
+    def _from_parts(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Mock:
+        tm = meta["truth"]
+        source_cls = RealGalaxyParams if tm["source_kind"] == "real" else SersicSourceParams
+        cab = CurvedArcQuantities(
+            **{n: arrays[f"truth.curved_arc.{n}"] for n in CurvedArcQuantities._fields}
+        )
+        truth = Truth(
+            lens_params=MockLensParams.from_dict(tm["lens_params"]),
+            subhalo=None if tm["subhalo"] is None else SubhaloParams.from_dict(tm["subhalo"]),
+            source=source_cls.from_dict(tm["source"]),
+            quasar_flux=float(tm["quasar_flux"]),
+            curved_arc=cab,
+            configuration=tm["configuration"],
+            **{k: arrays[f"truth.{k}"] for k in _TRUTH_ARRAYS},
+        )
+        fr = meta["frame"]
+        return cls(
+            **{k: arrays[k] for k in _IMAGE_ARRAYS},
+            frame=PixelGrid(fr["nx"], fr["ny"], fr["pixel_scale"], origin=tuple(fr["origin"])),
+            psf=GaussianPSF(**meta["psf"]),
+            noise=NoiseModel(**meta["noise"]),
+            supersampling=int(meta["supersampling"]),
+            cutouts=tuple(Cutout(*c) for c in meta["cutouts"]),
+            truth=truth,
+            case=meta["case"],
+            seed=int(meta["seed"]),
+            p_min=float(meta["p_min"]),
+            snr_arc=float(meta["snr_arc"]),
+            settings=meta["settings"],
+        )
