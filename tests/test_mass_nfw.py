@@ -143,8 +143,11 @@ def test_values_vs_mpmath(xv):
     ref = [float(v) for v in mp_nfw(X, Y, RS, ALPHA)]
     a_norm = np.hypot(ref[0], ref[1])
     h_norm = max(abs(v) for v in ref[4:])
+    # the potential as x -> 0 is O(x² ln² x) (1.8e-17 at x = 1e-9) and its float64 evaluation
+    # under jit (XLA reassociates the log1p forms) is good to ~2e-11 relative there
+    rtol = [1e-12, 1e-12, 1e-10, 1e-12, 1e-12, 1e-12, 1e-12]
     for i, scale in enumerate([a_norm, a_norm, ref[2], ref[3], h_norm, h_norm, h_norm]):
-        assert abs(got[i] - ref[i]) <= 1e-12 * abs(scale), (i, got[i], ref[i])
+        assert abs(got[i] - ref[i]) <= rtol[i] * abs(scale), (i, got[i], ref[i])
 
 
 def test_lenstronomy_near_x1_and_centre():
