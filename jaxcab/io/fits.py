@@ -1,0 +1,281 @@
+"""Science images from FITS files (astropy), and HST-like mock files for round trips.
+
+What is read (:func:`read_fits_image`): the science image (counts/s, ``image[row=y, col=x]``
+with row 0 the first FITS row, as :mod:`jaxcab.imaging.grid`), its header, and
+
+- a :class:`~jaxcab.imaging.grid.PixelGrid`: the pixel scale (arcsec) from the WCS matrix
+  (``CD`` or ``PC`` x ``CDELT``), ``sqrt|det|`` x 3600. Supported: square pixels (``|CD1_1|`` and
+  ``|CD2_2|`` equal to ``pixel_tolerance``, relative) and pixel axes along RA/Dec (off-diagonal
+  terms below ``rotation_tolerance`` radians of rotation), with either sign on each axis: the
+  jaxcab ``x`` axis runs along the image columns and ``y`` along the rows, i.e. for the usual
+  north-up, east-left image x points west and y north. Rotated images must be resampled first.
+  The jaxcab origin is a chosen sky position: ``centre_pixel=(row, col)`` (0-based, fractional),
+  ``centre_radec=(ra, dec)`` (degrees, through the WCS), ``centre="crpix"`` (the WCS reference
+  pixel, where :func:`write_fits_image` puts the lens), or by default the frame centre;
+  ``grid.origin`` is then the frame centre's position relative to it (arcsec).
+- the exposure time: ``EXPTIME`` of the science or primary header, or ``exposure_time=``;
+- the noise: ``background_rms=`` (a value), else the header keyword ``rms_keyword`` (default
+  ``"BKG_RMS"``), and/or a per-pixel map from ``rms_hdu=`` (an rms map) or ``weight_hdu=``
+  (inverse variance, rms = 1/sqrt(weight); weight 0 gives rms = inf, a masked pixel);
+- the PSF: ``psf_hdu=`` -> :class:`~jaxcab.imaging.pixel_psf.PixelPSF`, supersampled by the
+  header's ``PSFSUPER`` (or ``psf_supersampling=``, default 1).
+
+Clear ``ValueError`` for: NaN/inf in the science image or maps, missing EXPTIME without a user
+value, non-square or rotated pixels, no celestial WCS, shape mismatch between science image
+and rms/weight map, negative rms or weights, a missing HDU.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+from astropy.io import fits
+from astropy.wcs import WCS
+
+from jaxcab.imaging.grid import PixelGrid
+from jaxcab.imaging.pixel_psf import PixelPSF
+
+
+@dataclasses.dataclass(frozen=True)
+class FitsImage:
+    """A science image read from FITS (see :func:`read_fits_image`).
+
+    ``image`` ``(ny, nx)`` (counts/s), ``header`` (of the science HDU), ``grid``
+    (:class:`PixelGrid` in arcsec around the chosen centre), ``wcs``, ``exposure_time`` (s),
+    ``background_rms`` (counts/s or None), ``rms_map`` (``(ny, nx)`` counts/s or None),
+    ``psf`` (:class:`PixelPSF` or None), ``centre_pixel`` ((row, col), 0-based, of the origin).
+    """
+
+    image: np.ndarray
+    header: fits.Header
+    grid: PixelGrid
+    wcs: WCS
+    exposure_time: float
+    background_rms: float | None
+    rms_map: np.ndarray | None
+    psf: PixelPSF | None
+    centre_pixel: tuple[float, float]
+
+
+def _hdu(hdul: fits.HDUList, key, what: str):
+    try:
+        return hdul[key]
+    except (KeyError, IndexError) as err:
+        names = [h.name for h in hdul]
+        raise ValueError(f"{what} HDU {key!r} not found; the file has HDUs {names}") from err
+
+
+def _array(hdu, what: str) -> np.ndarray:
+    if hdu.data is None:
+        raise ValueError(f"{what} HDU {hdu.name!r} holds no data")
+    data = np.asarray(hdu.data, dtype=np.float64)
+    if data.ndim != 2:
+        raise ValueError(f"{what} HDU {hdu.name!r} must be a 2-D image, got shape {data.shape}")
+    bad = ~np.isfinite(data)
+    if bad.any():
+        raise ValueError(f"{what} HDU {hdu.name!r} has {int(bad.sum())} NaN/inf pixels")
+    return data
+
+
+def pixel_scale_from_wcs(
+    wcs: WCS, *, pixel_tolerance: float = 1e-6, rotation_tolerance: float = 1e-3
+) -> float:
+    """Pixel side (arcsec) of a celestial WCS with square pixels aligned with RA/Dec.
+
+    Raises ``ValueError`` when ``|m11|`` and ``|m22|`` differ by more than
+    ``pixel_tolerance`` (relative), or the off-diagonal terms rotate the axes by more than
+    ``rotation_tolerance`` radians.
+    """
+    if not wcs.has_celestial:
+        raise ValueError("the science HDU has no celestial WCS (CTYPE RA---/DEC--)")
+    m = np.asarray(wcs.celestial.pixel_scale_matrix, dtype=float) * 3600.0  # arcsec / pixel
+    a, b = abs(m[0, 0]), abs(m[1, 1])
+    if not (a > 0 and b > 0):
+        raise ValueError(f"degenerate WCS pixel matrix (arcsec/pixel): {m.tolist()}")
+    if abs(a - b) > pixel_tolerance * max(a, b):
+        raise ValueError(
+            f"pixels are not square: {a:.6g} x {b:.6g} arcsec (relative tolerance "
+            f"{pixel_tolerance}); resample the image to square pixels"
+        )
+    rotation = max(abs(m[0, 1]), abs(m[1, 0])) / max(a, b)
+    if rotation > rotation_tolerance:
+        raise ValueError(
+            f"the WCS is rotated by ~{np.degrees(np.arctan(rotation)):.4g} deg relative to the "
+            f"pixel axes (tolerance {rotation_tolerance} rad); only images with pixel axes along "
+            "RA/Dec are supported: resample (e.g. drizzle) to a north-up frame first"
+        )
+    return float(np.sqrt(abs(np.linalg.det(m))))
+
+
+def _keyword(headers, name: str):
+    for h in headers:
+        if name in h:
+            return h[name]
+    return None
+
+
+def read_fits_image(
+    path: str | Path,
+    hdu: int | str = "SCI",
+    *,
+    centre: str | None = None,
+    centre_pixel: tuple[float, float] | None = None,
+    centre_radec: tuple[float, float] | None = None,
+    exposure_time: float | None = None,
+    background_rms: float | None = None,
+    rms_keyword: str = "BKG_RMS",
+    rms_hdu: int | str | None = None,
+    weight_hdu: int | str | None = None,
+    psf_hdu: int | str | None = None,
+    psf_supersampling: int | None = None,
+    pixel_tolerance: float = 1e-6,
+    rotation_tolerance: float = 1e-3,
+) -> FitsImage:
+    """Read a science image and its calibration from a FITS file (see the module docstring).
+
+    ``hdu``: the science HDU (index or EXTNAME; ``"SCI"`` falls back to the primary HDU when
+    there is no SCI extension). At most one of ``centre="crpix"``, ``centre_pixel``,
+    ``centre_radec`` selects the origin (default: the frame centre).
+    """
+    if sum(c is not None for c in (centre, centre_pixel, centre_radec)) > 1:
+        raise ValueError("give at most one of centre, centre_pixel and centre_radec")
+    if centre is not None and centre != "crpix":
+        raise ValueError(f"centre must be None or 'crpix', got {centre!r}")
+    if rms_hdu is not None and weight_hdu is not None:
+        raise ValueError("give at most one of rms_hdu and weight_hdu")
+    with fits.open(path) as hdul:
+        if hdu == "SCI" and "SCI" not in hdul:
+            hdu = 0
+        sci = _hdu(hdul, hdu, "science")
+        image = _array(sci, "science")
+        header = sci.header.copy()
+        headers = (header, hdul[0].header)
+        wcs = WCS(header)
+        scale = pixel_scale_from_wcs(
+            wcs, pixel_tolerance=pixel_tolerance, rotation_tolerance=rotation_tolerance
+        )
+
+        if exposure_time is None:
+            exposure_time = _keyword(headers, "EXPTIME")
+            if exposure_time is None:
+                raise ValueError(
+                    "no EXPTIME in the science or primary header: pass exposure_time= (s)"
+                )
+        exposure_time = float(exposure_time)
+        if not (np.isfinite(exposure_time) and exposure_time > 0):
+            raise ValueError(f"exposure time must be > 0 s, got {exposure_time!r}")
+
+        if background_rms is None and rms_keyword:
+            background_rms = _keyword(headers, rms_keyword)
+        if background_rms is not None:
+            background_rms = float(background_rms)
+            if not (np.isfinite(background_rms) and background_rms > 0):
+                raise ValueError(f"background rms must be > 0, got {background_rms!r}")
+
+        rms_map = None
+        if rms_hdu is not None or weight_hdu is not None:
+            key, what = (rms_hdu, "rms") if rms_hdu is not None else (weight_hdu, "weight")
+            noise = _array(_hdu(hdul, key, what), what)
+            if noise.shape != image.shape:
+                raise ValueError(
+                    f"{what} map shape {noise.shape} differs from the science image {image.shape}"
+                )
+            if np.any(noise < 0):
+                raise ValueError(f"{what} map has negative values")
+            if what == "rms":
+                rms_map = noise
+            else:
+                with np.errstate(divide="ignore"):
+                    rms_map = np.where(noise > 0, 1.0 / np.sqrt(noise), np.inf)
+
+        psf = None
+        if psf_hdu is not None:
+            phdu = _hdu(hdul, psf_hdu, "PSF")
+            s = psf_supersampling or int(phdu.header.get("PSFSUPER", 1))
+            psf = PixelPSF(_array(phdu, "PSF"), s)
+
+    ny, nx = image.shape
+    if centre == "crpix":
+        col, row = (float(v) - 1.0 for v in wcs.celestial.wcs.crpix)
+    elif centre_radec is not None:
+        col, row = (float(v) for v in wcs.celestial.world_to_pixel_values(*centre_radec))
+    elif centre_pixel is not None:
+        row, col = (float(v) for v in centre_pixel)
+    else:
+        row, col = 0.5 * (ny - 1), 0.5 * (nx - 1)
+    origin = ((0.5 * (nx - 1) - col) * scale, (0.5 * (ny - 1) - row) * scale)
+    grid = PixelGrid(nx, ny, scale, origin)
+    return FitsImage(
+        image, header, grid, wcs, exposure_time, background_rms, rms_map, psf, (row, col)
+    )
+
+
+def write_fits_image(
+    path: str | Path,
+    image: np.ndarray,
+    grid: PixelGrid,
+    *,
+    exposure_time: float,
+    centre_radec: tuple[float, float] = (150.0, 2.0),
+    background_rms: float | None = None,
+    rms_map: np.ndarray | None = None,
+    psf: PixelPSF | None = None,
+    header: dict | None = None,
+    overwrite: bool = False,
+) -> None:
+    """Write a mock as an HST-like FITS file: an empty primary HDU (EXPTIME), a ``SCI``
+    extension (counts/s, ``BUNIT='ELECTRONS/S'``, EXPTIME, a north-up east-left TAN WCS with the
+    jaxcab origin (0, 0), e.g. the lens centre, at ``centre_radec`` (deg) = CRPIX, and
+    ``BKG_RMS`` if given), an ``RMS`` extension (if ``rms_map``) and a ``PSF`` extension (if
+    ``psf``, with ``PSFSUPER``). ``header``: extra SCI keywords. Read it back with
+    ``read_fits_image(path, centre="crpix", rms_hdu="RMS", psf_hdu="PSF")``.
+    """
+    image = np.asarray(image, dtype=np.float64)
+    if image.shape != grid.shape:
+        raise ValueError(f"image shape {image.shape} differs from the grid's {grid.shape}")
+    if not np.all(np.isfinite(image)):
+        raise ValueError("image has NaN/inf pixels")
+    if not (np.isfinite(exposure_time) and exposure_time > 0):
+        raise ValueError(f"exposure_time must be > 0 s, got {exposure_time!r}")
+    d = grid.pixel_scale
+    ny, nx = grid.shape
+    # 0-based pixel of the jaxcab origin; FITS pixels are 1-based
+    col0 = 0.5 * (nx - 1) - grid.origin[0] / d
+    row0 = 0.5 * (ny - 1) - grid.origin[1] / d
+    sci = fits.Header()
+    sci.update(
+        BUNIT="ELECTRONS/S",
+        EXPTIME=float(exposure_time),
+        CTYPE1="RA---TAN",
+        CTYPE2="DEC--TAN",
+        CUNIT1="deg",
+        CUNIT2="deg",
+        CRPIX1=col0 + 1.0,
+        CRPIX2=row0 + 1.0,
+        CRVAL1=float(centre_radec[0]),
+        CRVAL2=float(centre_radec[1]),
+        CD1_1=-d / 3600.0,
+        CD1_2=0.0,
+        CD2_1=0.0,
+        CD2_2=d / 3600.0,
+    )
+    if background_rms is not None:
+        sci["BKG_RMS"] = (float(background_rms), "background rms (counts/s)")
+    for key, value in (header or {}).items():
+        sci[key] = value
+    primary = fits.PrimaryHDU()
+    primary.header.update(EXPTIME=float(exposure_time), TELESCOP="jaxcab mock")
+    hdus = [primary, fits.ImageHDU(image, sci, name="SCI")]
+    if rms_map is not None:
+        rms_map = np.asarray(rms_map, dtype=np.float64)
+        if rms_map.shape != image.shape:
+            raise ValueError(f"rms_map shape {rms_map.shape} differs from the image's")
+        hdus.append(fits.ImageHDU(rms_map, fits.Header({"BUNIT": "ELECTRONS/S"}), name="RMS"))
+    if psf is not None:
+        kernel = np.asarray(psf.kernel, dtype=np.float64)
+        hdus.append(
+            fits.ImageHDU(kernel, fits.Header({"PSFSUPER": psf.supersampling_factor}), name="PSF")
+        )
+    fits.HDUList(hdus).writeto(path, overwrite=overwrite)
