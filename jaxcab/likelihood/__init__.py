@@ -1,0 +1,72 @@
+"""The cutout imaging likelihood: per-cutout lenses, one shared source, linear amplitudes solved.
+
+- ``problem``: :func:`make_problem` -> :class:`CutoutProblem` (static geometry, built once),
+  :func:`make_data` -> :class:`CutoutData` (one data stack or a batch of realisations),
+  :class:`PerCutout` / :func:`per_cutout` (one lens per cutout, the CAB set-up).
+- ``design``: the design matrix (lensed, blurred source basis; point sources), model cutouts.
+- ``linear``: Jacobi-scaled, ridge-regularised Cholesky weighted least squares.
+- ``positions``: the image-position term (images map back to one source position).
+- ``imaging``: :func:`log_likelihood`, the entry point, -> :class:`LikelihoodResult`.
+
+Typical use (CAB set-up)::
+
+    problem = make_problem(frame, cutouts, psf, supersampling=3)
+    data = make_data(problem, sim.data, noise)          # (n_real, ny, nx) also works
+    lens = PerCutout(CurvedArcSIE(x0, y0, ...))         # fields of shape (4,)
+    res = log_likelihood(problem, data, lens, Sersic(...) + Shapelets(5, beta),
+                         PointSources(x, y, amp), positions=ImagePositions(0.004))
+"""
+
+from jaxcab.likelihood.design import (
+    design_matrix,
+    n_linear,
+    ray_shoot_cutouts,
+    render_cutouts,
+    with_amplitudes,
+)
+from jaxcab.likelihood.imaging import DEFAULT_COND_MAX, LikelihoodResult, log_likelihood
+from jaxcab.likelihood.linear import (
+    DEFAULT_DEGENERATE_TOL,
+    DEFAULT_RIDGE,
+    LinearSolution,
+    solve_weighted,
+)
+from jaxcab.likelihood.positions import (
+    DEFAULT_SIGMA_ASTRO,
+    ImagePositions,
+    image_position_chi2,
+    source_positions,
+)
+from jaxcab.likelihood.problem import (
+    CutoutData,
+    CutoutProblem,
+    PerCutout,
+    make_data,
+    make_problem,
+    per_cutout,
+)
+
+__all__ = [
+    "DEFAULT_COND_MAX",
+    "DEFAULT_DEGENERATE_TOL",
+    "DEFAULT_RIDGE",
+    "DEFAULT_SIGMA_ASTRO",
+    "CutoutData",
+    "CutoutProblem",
+    "ImagePositions",
+    "LikelihoodResult",
+    "LinearSolution",
+    "PerCutout",
+    "design_matrix",
+    "image_position_chi2",
+    "log_likelihood",
+    "make_data",
+    "make_problem",
+    "n_linear",
+    "per_cutout",
+    "ray_shoot_cutouts",
+    "render_cutouts",
+    "solve_weighted",
+    "source_positions",
+    "with_amplitudes",
+]

@@ -1,0 +1,258 @@
+"""The static side of the cutout likelihood: geometry, data, and per-cutout lenses.
+
+- :class:`CutoutProblem` (build it with :func:`make_problem`, once, outside ``jit``): the
+  cutouts of a frame stacked and zero-padded to ``(n_cut, H, W)`` with their mask, the
+  supersampled margin-extended sub-pixel centres at which the source light is evaluated
+  (``(n_cut, (H + 2m) s, (W + 2m) s)``), the one :class:`~jaxcab.imaging.psf.SeparableBlur`
+  that serves every cutout, and the 1-D pixel centres of each cutout for the point sources.
+- :class:`CutoutData` (:func:`make_data`): the data on those cutouts, one image stack
+  ``(n_cut, H, W)`` or a batch of noise realisations ``(n_real, n_cut, H, W)``, with the
+  variance used as weights in the linear solve and the noise model of the likelihood.
+- :class:`PerCutout` (:func:`per_cutout`): one lens per cutout, a lens whose array fields
+  all carry a leading axis ``n_cut`` (the CAB set-up: four ``CurvedArcSIE``); a plain
+  :class:`~jaxcab.mass.base.LensProfile` is shared by all cutouts (the macromodel set-up).
+
+Variances, as lenstronomy (``ImageLinearFit.image_linear_solve`` and
+``ImageData.log_likelihood``): the linear solve weights the pixels by the inverse of the
+*data-based* variance ``C_D = sigma_bkg² + max(data, 0) / t_exp`` (fixed for a data set),
+while the likelihood uses the *model-based* ``C_D_model = sigma_bkg² + max(model, 0) / t_exp``
+of the solved model. If a noise map (rms) is given instead, lenstronomy uses its square for
+both; so does :func:`make_data`.
+"""
+
+# jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
+# ruff: noqa: F722
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
+
+from jaxcab.imaging.cutouts import (
+    Cutout,
+    cutout_pixel_centres,
+    stack_cutouts,
+    stacked_coordinates,
+    validate_cutouts,
+)
+from jaxcab.imaging.grid import PixelGrid
+from jaxcab.imaging.noise import NoiseModel, validate_data, variance
+from jaxcab.imaging.psf import GaussianPSF, SeparableBlur, blur_operator, required_margin
+from jaxcab.mass.base import LensProfile
+
+
+class CutoutProblem(eqx.Module):
+    """The geometry of a cutout likelihood (see the module docstring); from :func:`make_problem`.
+
+    Static: ``frame``, ``cutouts``, ``supersampling``, ``margin``, ``bin_first``. Arrays:
+    ``psf``; ``blur``: the PSF of one padded cutout (see :meth:`apply_blur`); ``x``, ``y``
+    (sub-pixel centres, arcsec, ``(n_cut, Hs, Ws)``); ``x_pix`` ``(n_cut, W)``, ``y_pix``
+    ``(n_cut, H)`` (pixel centres); ``mask`` ``(n_cut, H, W)``, True on real cutout pixels.
+    """
+
+    psf: GaussianPSF
+    blur: SeparableBlur
+    x: Float[Array, "n_cut Hs Ws"]
+    y: Float[Array, "n_cut Hs Ws"]
+    x_pix: Float[Array, "n_cut W"]
+    y_pix: Float[Array, "n_cut H"]
+    mask: Bool[Array, "n_cut H W"]
+    frame: PixelGrid = eqx.field(static=True)
+    cutouts: tuple[Cutout, ...] = eqx.field(static=True)
+    supersampling: int = eqx.field(static=True)
+    margin: int = eqx.field(static=True)
+    bin_first: bool = eqx.field(static=True)
+
+    def apply_blur(self, sb: Float[Array, "*b n_cut Hs Ws"]) -> Float[Array, "*b n_cut H W"]:
+        """Surface brightness on the sub-pixel grids -> flux per cutout pixel.
+
+        With ``bin_first`` (the default, PSF convolved on the pixel grid as lenstronomy's
+        ``supersampling_convolution=False``) the ``s x s`` sub-pixels are averaged first and
+        ``blur`` holds the pixel-level matrices ``d G`` (``(H, H + 2m)``, ``(W, W + 2m)``):
+        the same linear map as ``K = d G B`` of :func:`~jaxcab.imaging.psf.blur_operator`,
+        with ``s²`` times fewer multiplications. Otherwise ``blur`` holds the full
+        supersampled matrices (``supersampled_convolution=True``)."""
+        if self.bin_first and self.supersampling > 1:
+            s = self.supersampling
+            *lead, hs, ws = sb.shape
+            sb = sb.reshape(*lead, hs // s, s, ws // s, s).mean(axis=(-3, -1))
+        return self.blur(sb)
+
+    @property
+    def n_cutouts(self) -> int:
+        return len(self.cutouts)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(n_cut, H, W)``: the shape of a data stack."""
+        return tuple(self.mask.shape)
+
+    @property
+    def n_pixels(self) -> int:
+        """Number of real (unpadded) cutout pixels: the pixels of the likelihood."""
+        return sum(c.ny * c.nx for c in self.cutouts)
+
+    @property
+    def pixel_scale(self) -> float:
+        return self.frame.pixel_scale
+
+
+def make_problem(
+    frame: PixelGrid,
+    cutouts: Sequence[Cutout],
+    psf: GaussianPSF,
+    supersampling: int = 1,
+    margin: int | None = None,
+    *,
+    supersampled_convolution: bool = False,
+) -> CutoutProblem:
+    """Build the :class:`CutoutProblem` of ``cutouts`` (validated: on the frame, disjoint) of
+    ``frame``, with the extended light supersampled ``supersampling`` times and traced over a
+    margin of ``margin`` pixels (default: the PSF kernel radius, which makes every cutout
+    pixel equal to the same pixel of a full-frame rendering). The PSF is fixed here (its
+    matrices are precomputed); cutouts of different sizes are zero-padded to the largest."""
+    if not isinstance(frame, PixelGrid):
+        raise ValueError(f"frame must be a PixelGrid, got {type(frame).__name__}")
+    cutouts = tuple(cutouts)
+    validate_cutouts(frame, cutouts)
+    s = supersampling
+    if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 1:
+        raise ValueError(f"supersampling must be a positive integer, got {s!r}")
+    s = int(s)
+    opts = dict(supersampled_convolution=supersampled_convolution)
+    if margin is None:
+        margin = required_margin(psf, frame.pixel_scale, s, **opts)
+    h = max(c.ny for c in cutouts)
+    w = max(c.nx for c in cutouts)
+    bin_first = not (supersampled_convolution and s > 1)
+    grid = PixelGrid(w, h, frame.pixel_scale)
+    if bin_first:
+        blur = blur_operator(psf, grid, 1, margin)
+    else:
+        blur = blur_operator(psf, grid, s, margin, supersampled_convolution=True)
+    x, y = stacked_coordinates(frame, cutouts, s, margin)
+    x_pix, y_pix = cutout_pixel_centres(frame, cutouts)
+    _, mask = stack_cutouts(jnp.zeros(frame.shape), cutouts)
+    return CutoutProblem(
+        psf, blur, x, y, x_pix, y_pix, mask, frame, cutouts, s, int(margin), bin_first
+    )
+
+
+class CutoutData(eqx.Module):
+    """Data on the cutouts of a :class:`CutoutProblem`; build it with :func:`make_data`.
+
+    ``data``: ``(n_cut, H, W)`` or ``(n_real, n_cut, H, W)`` (zero on padded pixels);
+    ``solve_variance``: the variance of the linear-solve weights, same shape;
+    ``noise``: the noise model of the model-based likelihood variance;
+    ``fixed_variance``: None (model-based variance) or the square of a given noise map.
+    """
+
+    data: Float[Array, "*n n_cut H W"]
+    solve_variance: Float[Array, "*n n_cut H W"]
+    noise: NoiseModel
+    fixed_variance: Float[Array, "*n n_cut H W"] | None = None
+
+    @property
+    def batched(self) -> bool:
+        """Whether ``data`` holds a batch of realisations (a leading axis)."""
+        return self.data.ndim == 4
+
+
+def _to_stack(name: str, problem: CutoutProblem, image) -> Array:
+    image = jnp.asarray(image, dtype=jnp.float64)
+    n_cut, h, w = problem.shape
+    if image.ndim in (2, 3) and image.shape[-2:] == problem.frame.shape:
+        return stack_cutouts(image, problem.cutouts)[0]
+    if image.ndim in (3, 4) and image.shape[-3:] == (n_cut, h, w):
+        return jnp.where(problem.mask, image, 0.0)
+    raise ValueError(
+        f"{name} of shape {image.shape} is neither a frame image {problem.frame.shape} "
+        f"(or a batch of them) nor a cutout stack {(n_cut, h, w)} (or a batch of them)"
+    )
+
+
+def make_data(
+    problem: CutoutProblem,
+    data: Float[ArrayLike, "*shape"],
+    noise: NoiseModel,
+    *,
+    noise_map: Float[ArrayLike, "*shape"] | None = None,
+) -> CutoutData:
+    """The :class:`CutoutData` of ``data``: a frame image ``(ny, nx)``, a batch of them
+    ``(n, ny, nx)``, or already stacked cutouts ``(n_cut, H, W)`` / ``(n, n_cut, H, W)``.
+
+    Without ``noise_map`` the solve weights use the data-based variance
+    ``sigma_bkg² + max(data, 0) / t_exp`` and the likelihood the model-based one (see the
+    module docstring). With ``noise_map`` (rms, the shape of ``data``), its square is used
+    for both. Raises ``ValueError`` for NaN/inf data, a noise map of another shape or not
+    > 0, or a data shape that fits neither the frame nor the cutouts. Call it outside jit.
+    """
+    if not isinstance(noise, NoiseModel):
+        raise ValueError(f"noise must be a NoiseModel, got {type(noise).__name__}")
+    validate_data(data, noise_map)
+    stack = _to_stack("data", problem, data)
+    fixed = None
+    if noise_map is None:
+        var = variance(stack, noise)
+    else:
+        rms = _to_stack("noise map", problem, noise_map)
+        var = jnp.where(problem.mask, rms**2, 1.0)
+        fixed = var
+    return CutoutData(stack, var, noise, fixed)
+
+
+# ----------------------------------------------------------------------------- lenses
+def _array_leaves(tree) -> list:
+    return [leaf for leaf in jax.tree.leaves(tree) if eqx.is_array(leaf)]
+
+
+class PerCutout(eqx.Module):
+    """One lens per cutout: ``lens`` is a lens whose array fields all have a leading axis of
+    length ``n_cut`` (cutout ``k`` uses the slice ``k``); build it with :func:`per_cutout`
+    or from a model with batched fields (e.g. ``CurvedArcSIE.from_lens(lens, x_img, y_img)``).
+    The likelihood vmaps the ray shooting over that axis together with the stacked cutouts.
+    """
+
+    lens: LensProfile
+
+    def __check_init__(self):
+        if not isinstance(self.lens, LensProfile):
+            raise ValueError(f"PerCutout.lens must be a LensProfile, got {type(self.lens)}")
+        leaves = _array_leaves(self.lens)
+        if not leaves:
+            raise ValueError("PerCutout.lens has no array fields")
+        shapes = [np.shape(leaf) for leaf in leaves]
+        if any(len(sh) == 0 for sh in shapes) or len({sh[0] for sh in shapes}) != 1:
+            raise ValueError(
+                "PerCutout.lens: every array field needs the same leading (cutout) axis, got "
+                f"shapes {shapes}"
+            )
+
+    @property
+    def n(self) -> int:
+        """Number of lenses (the length of the leading axis)."""
+        return int(np.shape(_array_leaves(self.lens)[0])[0])
+
+    def __getitem__(self, k: int) -> LensProfile:
+        """The lens of cutout ``k``."""
+        return jax.tree.map(lambda leaf: leaf[k] if eqx.is_array(leaf) else leaf, self.lens)
+
+
+def per_cutout(lenses: Sequence[LensProfile]) -> PerCutout:
+    """Stack one lens per cutout (same type and structure, e.g. four ``CurvedArcSIE``, or
+    four ``CurvedArcSIE + Shear`` composites) into a :class:`PerCutout`."""
+    lenses = tuple(lenses)
+    if not lenses:
+        raise ValueError("per_cutout needs at least one lens")
+    structures = {jax.tree.structure(lens) for lens in lenses}
+    if len(structures) != 1:
+        raise ValueError("per_cutout needs lenses of one type and structure (static fields too)")
+    for lens in lenses:
+        if any(np.ndim(leaf) != 0 for leaf in _array_leaves(lens)):
+            raise ValueError("per_cutout needs lenses with scalar fields")
+    return PerCutout(jax.tree.map(lambda *leaves: jnp.stack(leaves), *lenses))
