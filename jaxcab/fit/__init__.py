@@ -1,0 +1,41 @@
+"""Fitting: parameter transforms, the macromodel and CAB set-ups, multi-start BFGS vmapped over
+noise realisations, and the result objects (paper §3.2).
+
+- ``transforms``: bijections constrained <-> unconstrained, :class:`ParameterSpace`;
+- ``models``: :class:`MacroModel`, :class:`CABModel` (parameters -> lens, source, quasars);
+- ``optimise``: :func:`minimise` (BFGS, whitened, multi-start, vmapped);
+- ``results``: :func:`fit_macromodel` -> :class:`FitResult`, :func:`fit_cab` ->
+  :class:`CABResult`.
+"""
+
+from jaxcab.fit.models import (
+    CABModel,
+    MacroModel,
+    cab_magnifications,
+    cab_model_from_lens,
+    macro_params,
+    source_params,
+)
+from jaxcab.fit.optimise import Optimisation, fd_hessian, loss_function, make_starts, minimise
+from jaxcab.fit.results import CABResult, FitResult, cab_init, fit_cab, fit_macromodel
+from jaxcab.fit.transforms import (
+    Ellipticity,
+    Identity,
+    Interval,
+    ParameterSpace,
+    Positive,
+    SignedLog,
+    Transform,
+    amplitude_angle,
+    components,
+    ellipticity_from_q_phi,
+    q_phi_from_ellipticity,
+)
+
+__all__ = [
+    "CABModel", "CABResult", "Ellipticity", "FitResult", "Identity", "Interval", "MacroModel",
+    "Optimisation", "ParameterSpace", "Positive", "SignedLog", "Transform", "amplitude_angle",
+    "cab_init", "cab_magnifications", "cab_model_from_lens", "components",
+    "ellipticity_from_q_phi", "fd_hessian", "fit_cab", "fit_macromodel", "loss_function",
+    "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity", "source_params",
+]

@@ -1,0 +1,259 @@
+"""The two fit set-ups (paper §3.2) as pure maps: named parameters -> the likelihood's models.
+
+- :class:`MacroModel`: EPL + external shear (+ optionally elliptical multipoles m = 1, 3, 4
+  on the EPL's reference ellipse: its q, phi, theta_E and centre) shared by all cutouts; a
+  Sérsic + shapelets (``n_max``) source with one centre; free point-source positions.
+- :class:`CABModel`: one :class:`~jaxcab.mass.curved_arc.CurvedArcSIE` per cutout (image k
+  belongs to cutout k), theta0 anchored at the fitted quasar image positions (the point-source
+  positions), per-cutout stretches, curvature, direction and dtan_lambda_tan; one shared
+  source as above.
+
+CAB shift alpha0 (a choice, see the brief): alpha0_k = theta_k - beta_q with a *fixed* quasar
+source position beta_q (``CABModel.quasar_source``). Then every quasar image maps exactly to
+beta_q (the lens equation holds by construction, the image-position term vanishes), and
+beta_q is not fitted because of the prismatic degeneracy: moving beta_q and the source centre
+together by the same vector leaves every pixel unchanged, so a free beta_q would be a flat
+direction. beta_q is set to the initial guess's quasar source position, so that the source
+centre keeps its meaning (the host centre in the source plane of the initial lens).
+
+Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms`):
+
+- lens (macro): ``theta_E`` (arcsec, log), ``t`` (slope, in (0.1, 1.9)), ``e_lens`` (e1, e2),
+  ``center_lens`` (x, y), ``gamma_ext`` (gamma cos 2 phi, gamma sin 2 phi), and with
+  multipoles ``multipole_1``, ``multipole_3``, ``multipole_4`` (a_m cos m phi_m,
+  a_m sin m phi_m; phi_m from the ellipse's major axis);
+- lens (CAB), arrays of 4: ``lambda_rad``, ``lambda_tan``, ``s_tan`` (signed, the sign of the
+  initial value kept, log |.| fitted), ``phi_tan`` (rad), ``dtan_lambda_tan`` (1/arcsec);
+- source: ``source_center`` (x, y), ``R_sersic`` (arcsec, log), ``n_sersic`` (in (0.5, 8)),
+  ``e_source`` (e1, e2), ``beta_shapelets`` (arcsec, log);
+- quasar images: ``ps_x``, ``ps_y`` (arcsec, arrays of 4; amplitudes are solved linearly).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcab.fit.transforms import (
+    Ellipticity,
+    Identity,
+    Interval,
+    ParameterSpace,
+    Params,
+    Positive,
+    SignedLog,
+    amplitude_angle,
+    components,
+    ellipticity_from_q_phi,
+    q_phi_from_ellipticity,
+)
+from jaxcab.lensing import curved_arc_quantities, ray_shoot
+from jaxcab.light.point_source import PointSources
+from jaxcab.light.sersic import Sersic
+from jaxcab.light.shapelets import Shapelets
+from jaxcab.likelihood.problem import PerCutout
+from jaxcab.mass.curved_arc import CurvedArcSIE
+from jaxcab.mass.epl import EPL
+from jaxcab.mass.multipoles import EllipticalMultipole
+from jaxcab.mass.shear import Shear
+
+MULTIPOLE_ORDERS = (1, 3, 4)
+T_RANGE = (0.1, 1.9)
+N_SERSIC_RANGE = (0.5, 8.0)
+
+
+def _source_transforms(n_images: int):
+    tr = {
+        "source_center": Identity(),
+        "R_sersic": Positive(),
+        "n_sersic": Interval(*N_SERSIC_RANGE),
+        "e_source": Ellipticity(),
+        "beta_shapelets": Positive(),
+        "ps_x": Identity(),
+        "ps_y": Identity(),
+    }
+    shapes = {"source_center": (2,), "R_sersic": (), "n_sersic": (), "e_source": (2,),
+              "beta_shapelets": (), "ps_x": (n_images,), "ps_y": (n_images,)}
+    return tr, shapes
+
+
+def build_source(params: Params, n_max: int):
+    """Sérsic + shapelets sharing ``source_center`` (unit amplitudes: solved linearly)."""
+    cx, cy = params["source_center"][0], params["source_center"][1]
+    q, phi = q_phi_from_ellipticity(params["e_source"])
+    sersic = Sersic(1.0, params["R_sersic"], params["n_sersic"], q, phi, cx, cy)
+    return sersic + Shapelets(n_max, params["beta_shapelets"], cx, cy)
+
+
+def build_point_sources(params: Params) -> PointSources:
+    return PointSources(params["ps_x"], params["ps_y"], jnp.ones_like(params["ps_x"]))
+
+
+def source_params(R_sersic, n_sersic, q, phi, center_x, center_y, beta_shapelets) -> Params:
+    """The source entries of a parameter dict from physical values."""
+    return {
+        "source_center": jnp.array([center_x, center_y], dtype=jnp.float64),
+        "R_sersic": jnp.asarray(R_sersic, jnp.float64),
+        "n_sersic": jnp.asarray(n_sersic, jnp.float64),
+        "e_source": ellipticity_from_q_phi(q, phi),
+        "beta_shapelets": jnp.asarray(beta_shapelets, jnp.float64),
+    }
+
+
+class MacroModel(eqx.Module):
+    """EPL + shear (+ multipoles m = 1, 3, 4 with ``multipoles=True``), Sérsic + shapelets
+    (``n_max``) source, ``n_images`` free point sources. :meth:`build` maps a parameter dict
+    (names in the module docstring) to ``(lens, source_light, point_sources)``."""
+
+    multipoles: bool = eqx.field(static=True, default=False)
+    n_max: int = eqx.field(static=True, default=5)
+    n_images: int = eqx.field(static=True, default=4)
+
+    @property
+    def space(self) -> ParameterSpace:
+        tr, shapes = _source_transforms(self.n_images)
+        tr.update(theta_E=Positive(), t=Interval(*T_RANGE), e_lens=Ellipticity(),
+                  center_lens=Identity(), gamma_ext=Identity())
+        shapes.update(theta_E=(), t=(), e_lens=(2,), center_lens=(2,), gamma_ext=(2,))
+        if self.multipoles:
+            for m in MULTIPOLE_ORDERS:
+                tr[f"multipole_{m}"] = Identity()
+                shapes[f"multipole_{m}"] = (2,)
+        return ParameterSpace.create(tr, shapes)
+
+    def lens(self, params: Params):
+        q, phi = q_phi_from_ellipticity(params["e_lens"])
+        cx, cy = params["center_lens"][0], params["center_lens"][1]
+        gamma, phi_ext = amplitude_angle(params["gamma_ext"], 2)
+        lens = EPL(params["theta_E"], params["t"], q, phi, cx, cy) + Shear(gamma, phi_ext)
+        if self.multipoles:
+            for m in MULTIPOLE_ORDERS:
+                a_m, phi_m = amplitude_angle(params[f"multipole_{m}"], m)
+                lens = lens + EllipticalMultipole(m, a_m, phi_m, q, phi, params["theta_E"],
+                                                  cx, cy)
+        return lens
+
+    def build(self, params: Params):
+        """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`."""
+        return self.lens(params), build_source(params, self.n_max), build_point_sources(params)
+
+
+def macro_params(lens_params, source: Params, x_images, y_images, *, multipoles: bool) -> Params:
+    """A :class:`MacroModel` parameter dict from mock-style lens parameters
+    (:class:`~jaxcab.mocks.lens_sampling.MockLensParams`), source entries
+    (:func:`source_params`) and image positions. Multipoles absent from ``lens_params`` start
+    at a small non-zero amplitude (1e-3: at exactly 0 the polar map has zero gradient)."""
+    m = lens_params.macro
+    p = {
+        "theta_E": jnp.asarray(m.theta_E, jnp.float64),
+        "t": jnp.asarray(m.t, jnp.float64),
+        "e_lens": ellipticity_from_q_phi(m.q, m.phi),
+        "center_lens": jnp.array([m.center_x, m.center_y], dtype=jnp.float64),
+        "gamma_ext": components(max(m.gamma_ext, 1e-4), m.phi_ext, 2),
+        "ps_x": jnp.asarray(x_images, jnp.float64),
+        "ps_y": jnp.asarray(y_images, jnp.float64),
+        **source,
+    }
+    if multipoles:
+        mp = lens_params.multipoles
+        for order in MULTIPOLE_ORDERS:
+            if mp is None:
+                p[f"multipole_{order}"] = jnp.array([1e-3, 0.0])
+            else:
+                a, ph = getattr(mp, f"a{order}"), getattr(mp, f"phi{order}")
+                a, ph = (a, ph) if abs(a) > 1e-4 else (1e-3, 0.0)
+                p[f"multipole_{order}"] = components(a, ph, order)
+    return p
+
+
+# ----------------------------------------------------------------------------------- CAB
+def _sign_tuple(values) -> tuple[float, ...]:
+    v = np.asarray(values, dtype=float)
+    if np.any(~np.isfinite(v)) or np.any(v == 0):
+        raise ValueError(f"CAB stretches and curvature must be finite and non-zero, got {v}")
+    return tuple(float(s) for s in np.sign(v))
+
+
+class CABModel(eqx.Module):
+    """Four (``n_images``) :class:`~jaxcab.mass.curved_arc.CurvedArcSIE`, one per cutout, with
+    theta0 at the point-source positions and ``alpha0_k = theta_k - quasar_source`` (see the
+    module docstring), and one shared Sérsic + shapelets source.
+
+    Static: the signs of ``lambda_rad``, ``lambda_tan``, ``s_tan`` (tuples of +-1, fixed by the
+    initial guess: the fit works on log |.|), ``quasar_source`` (beta_q, arcsec), ``n_max``.
+    Build it with :func:`cab_model_from_lens` or :meth:`from_signs`.
+    """
+
+    sign_lambda_rad: tuple[float, ...] = eqx.field(static=True)
+    sign_lambda_tan: tuple[float, ...] = eqx.field(static=True)
+    sign_s_tan: tuple[float, ...] = eqx.field(static=True)
+    quasar_source: tuple[float, float] = eqx.field(static=True, default=(0.0, 0.0))
+    n_max: int = eqx.field(static=True, default=5)
+
+    def __check_init__(self):
+        n = len(self.sign_lambda_rad)
+        if n < 1 or len(self.sign_lambda_tan) != n or len(self.sign_s_tan) != n:
+            raise ValueError("CABModel: one sign per image for lambda_rad, lambda_tan, s_tan")
+        for name in ("sign_lambda_rad", "sign_lambda_tan", "sign_s_tan"):
+            if any(s not in (1.0, -1.0) for s in getattr(self, name)):
+                raise ValueError(f"CABModel.{name} must hold +1.0 / -1.0, got "
+                                 f"{getattr(self, name)}")
+
+    @classmethod
+    def from_signs(cls, lambda_rad, lambda_tan, s_tan, quasar_source=(0.0, 0.0), n_max=5):
+        """Model whose signs are those of the given (initial) values."""
+        qs = tuple(float(v) for v in np.asarray(quasar_source, dtype=float))
+        return cls(_sign_tuple(lambda_rad), _sign_tuple(lambda_tan), _sign_tuple(s_tan), qs,
+                   n_max)
+
+    @property
+    def n_images(self) -> int:
+        return len(self.sign_lambda_rad)
+
+    @property
+    def space(self) -> ParameterSpace:
+        n = self.n_images
+        tr, shapes = _source_transforms(n)
+        tr.update(lambda_rad=SignedLog(self.sign_lambda_rad),
+                  lambda_tan=SignedLog(self.sign_lambda_tan), s_tan=SignedLog(self.sign_s_tan),
+                  phi_tan=Identity(), dtan_lambda_tan=Identity())
+        for name in ("lambda_rad", "lambda_tan", "s_tan", "phi_tan", "dtan_lambda_tan"):
+            shapes[name] = (n,)
+        return ParameterSpace.create(tr, shapes)
+
+    def lens(self, params: Params) -> PerCutout:
+        x0, y0 = params["ps_x"], params["ps_y"]
+        cab = CurvedArcSIE(
+            x0, y0, params["lambda_rad"], params["lambda_tan"], params["s_tan"],
+            params["phi_tan"], params["dtan_lambda_tan"],
+            x0 - self.quasar_source[0], y0 - self.quasar_source[1],
+        )
+        return PerCutout(cab)
+
+    def build(self, params: Params):
+        """``(PerCutout lens, source_light, point_sources)`` for the likelihood."""
+        return self.lens(params), build_source(params, self.n_max), build_point_sources(params)
+
+
+def cab_model_from_lens(lens, x_images, y_images, source: Params, *, n_max: int = 5,
+                        center=(0.0, 0.0)) -> tuple[CABModel, Params]:
+    """The CAB set-up initialised from any lens: the CAB quantities of ``lens`` at the image
+    positions (the paper's advice: from a macromodel fit), ``quasar_source`` the mean source
+    position of the images, and the source entries ``source`` (:func:`source_params`).
+    ``center`` orients e_rad (see :func:`~jaxcab.lensing.curved_arc_quantities`)."""
+    x = jnp.asarray(x_images, jnp.float64)
+    y = jnp.asarray(y_images, jnp.float64)
+    c = curved_arc_quantities(lens, x, y, center_x=center[0], center_y=center[1])
+    bx, by = ray_shoot(lens, x, y)
+    qs = (float(jnp.mean(bx)), float(jnp.mean(by)))
+    model = CABModel.from_signs(c.lambda_rad, c.lambda_tan, c.s_tan, qs, n_max)
+    params = {"lambda_rad": c.lambda_rad, "lambda_tan": c.lambda_tan, "s_tan": c.s_tan,
+              "phi_tan": c.phi_tan, "dtan_lambda_tan": c.dtan_lambda_tan,
+              "ps_x": x, "ps_y": y, **source}
+    return model, {k: jnp.asarray(v, jnp.float64) for k, v in params.items()}
+
+
+def cab_magnifications(params: Params) -> jnp.ndarray:
+    """|mu_k| = |lambda_rad lambda_tan| of each CAB model at its theta0 (paper Eq. mag_CAB)."""
+    return jnp.abs(params["lambda_rad"] * params["lambda_tan"])

@@ -1,0 +1,297 @@
+"""Fit entry points and their results: :func:`fit_macromodel` -> :class:`FitResult`,
+:func:`fit_cab` -> :class:`CABResult`.
+
+Both work on a :class:`~jaxcab.mocks.Mock` (data, instrument, cutouts); hand-built data raise
+``NotImplementedError`` for now. Flux ratios follow :mod:`jaxcab.stats`: natural logarithms,
+``[F01, F02, F03, F12, F13, F23]``, image k = cutout k.
+
+- macromodel: ``|mu|`` of the fitted lens at the fitted image positions;
+- CAB: ``|lambda_rad lambda_tan|`` of each cutout's model at theta0 (paper Eq. mag_CAB), per
+  noise realisation; the estimator is the 6-D geometric median over the *converged*
+  realisations (paper Eq. log_FR_estimator); the failed ones stay in ``per_realization`` and
+  ``converged``.
+
+Uncertainties (``covariance``, ``sigma``, ``sigma_stat``, ``sigma_sys``) need the posterior
+sampler and the systematic budget; they are ``None`` until those exist.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcab.fit.models import (
+    CABModel,
+    MacroModel,
+    cab_magnifications,
+    cab_model_from_lens,
+    macro_params,
+    source_params,
+)
+from jaxcab.fit.optimise import Optimisation, minimise
+from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
+from jaxcab.lensing import magnification, ray_shoot
+from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
+from jaxcab.likelihood.problem import make_data, make_problem
+from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
+from jaxcab.mocks.mock import Mock
+from jaxcab.mocks.sources import SersicSourceParams
+from jaxcab.stats import geometric_median, log_flux_ratios
+
+MODELS = ("epl_shear", "epl_shear_multipoles")
+
+
+def _np(params) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v) for k, v in params.items()}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FitResult:
+    """A macromodel fit. ``params``: best-fit constrained parameters (names:
+    :mod:`jaxcab.fit.models`); ``derived``: q, phi, gamma_ext, phi_ext (and a_m, phi_m) of
+    the lens; ``magnifications`` (4,) |mu| and ``log_flux_ratios`` (6,) at the fitted image
+    positions; ``loss`` (-log L + weak prior) and ``converged`` of the best start;
+    ``start_losses``, ``start_converged``, ``start_steps`` (n_starts,) of every start;
+    ``loss_start`` (the guess); ``compile_s``, ``run_s``. ``covariance``, ``sigma``: None
+    (posterior sampling comes later)."""
+
+    model: MacroModel
+    params: dict[str, np.ndarray]
+    derived: dict[str, float]
+    magnifications: np.ndarray
+    log_flux_ratios: np.ndarray
+    loss: float
+    converged: bool
+    start_losses: np.ndarray
+    start_converged: np.ndarray
+    start_steps: np.ndarray
+    loss_start: float
+    compile_s: float
+    run_s: float
+    covariance: np.ndarray | None = None
+    sigma: np.ndarray | None = None
+
+    @property
+    def lens(self):
+        """The fitted lens object."""
+        return self.model.lens({k: jnp.asarray(v) for k, v in self.params.items()})
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CABResult:
+    """A CAB fit over ``N_s`` noise realisations.
+
+    ``params``: best-fit constrained parameters, each with a leading ``N_s`` axis;
+    ``per_realization`` (N_s, 6) log flux ratios; ``log_flux_ratios`` (6,) their geometric
+    median over the converged realisations (NaN if none converged); ``converged`` (N_s,)
+    (best start of each realisation), ``converged_all``; ``losses``, ``steps``
+    (N_s, n_starts); ``best`` (N_s,) start index; ``loss_start`` (the guess on realisation
+    0); ``compile_s``, ``run_s`` (the one vmapped call); ``whiten`` the optimiser's
+    preconditioner (``minimise(whiten=...)`` repeats a fit exactly). ``covariance``, ``sigma``,
+    ``sigma_stat``, ``sigma_sys``: None until the sampler and the systematic budget exist.
+    """
+
+    model: CABModel
+    init: dict[str, np.ndarray]
+    params: dict[str, np.ndarray]
+    per_realization: np.ndarray
+    log_flux_ratios: np.ndarray
+    converged: np.ndarray
+    losses: np.ndarray
+    steps: np.ndarray
+    best: np.ndarray
+    loss_start: float
+    compile_s: float
+    run_s: float
+    whiten: tuple[np.ndarray, np.ndarray]
+    covariance: np.ndarray | None = None
+    sigma: np.ndarray | None = None
+    sigma_stat: np.ndarray | None = None
+    sigma_sys: np.ndarray | None = None
+
+    @property
+    def converged_all(self) -> bool:
+        return bool(np.all(self.converged))
+
+    @property
+    def n_converged(self) -> int:
+        return int(np.sum(self.converged))
+
+
+# ------------------------------------------------------------------------------ helpers
+def _problem_and_data(mock_or_data, images=None):
+    if not isinstance(mock_or_data, Mock):
+        raise NotImplementedError(
+            "fits take a jaxcab Mock for now; hand-built data (image, noise, PSF, cutouts) "
+            "are not supported yet"
+        )
+    mock = mock_or_data
+    if len(mock.cutouts) != 4:
+        raise ValueError(f"a quad fit needs 4 cutouts, the mock has {len(mock.cutouts)}")
+    problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
+    data = make_data(problem, mock.data if images is None else images, mock.noise)
+    return mock, problem, data
+
+
+def _truth_source(mock: Mock, beta_frac: float = 0.5) -> dict:
+    """Source entries from the mock's truth: its Sérsic, or for a real-galaxy host a generic
+    Sérsic (R = 0.2", n = 1, q = 0.9) at the host centre. Shapelet beta = beta_frac R."""
+    s = mock.truth.source
+    if isinstance(s, SersicSourceParams):
+        return source_params(s.R_sersic, s.n_sersic, s.q, s.phi, s.center_x, s.center_y,
+                             beta_frac * s.R_sersic)
+    return source_params(0.2, 1.0, 0.9, 0.0, s.center_x, s.center_y, beta_frac * 0.2)
+
+
+def _generic_macro_guess(mock: Mock, multipoles: bool) -> dict:
+    """A data-only guess: images at the mock's quasar positions (measured to ~mas in real
+    data), lens centre at their centroid, theta_E their mean distance from it, t = 1, small
+    ellipticity and shear, a compact source at the mean ray-shot image position."""
+    x, y = np.asarray(mock.truth.x_images), np.asarray(mock.truth.y_images)
+    cx, cy = float(np.mean(x)), float(np.mean(y))
+    theta_e = float(np.mean(np.hypot(x - cx, y - cy)))
+    lp = MockLensParams(EPLShearParams(theta_e, 1.0, 0.9, 0.0, 0.02, 0.0, cx, cy))
+    p = macro_params(lp, source_params(0.2, 1.0, 0.9, 0.0, 0.0, 0.0, 0.1), x, y,
+                     multipoles=multipoles)
+    bx, by = ray_shoot(MacroModel(multipoles).lens(p), x, y)
+    p["source_center"] = jnp.array([jnp.mean(bx), jnp.mean(by)])
+    return p
+
+
+def _derived_macro(model: MacroModel, params) -> dict[str, float]:
+    q, phi = q_phi_from_ellipticity(params["e_lens"])
+    g, phi_ext = amplitude_angle(params["gamma_ext"], 2)
+    out = {"q": float(q), "phi": float(phi), "gamma_ext": float(g), "phi_ext": float(phi_ext)}
+    if model.multipoles:
+        for m in (1, 3, 4):
+            a, ph = amplitude_angle(params[f"multipole_{m}"], m)
+            out[f"a{m}"], out[f"phi{m}"] = float(a), float(ph)
+    return out
+
+
+# -------------------------------------------------------------------------- entry points
+def fit_macromodel(
+    mock_or_data,
+    model: str = "epl_shear",
+    seed: int = 0,
+    *,
+    init: str | dict | None = None,
+    n_starts: int = 8,
+    max_steps: int = 500,
+    jitter: float = 1.0,
+    sigma_astro: float = DEFAULT_SIGMA_ASTRO,
+    **minimise_options: Any,
+) -> FitResult:
+    """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
+
+    ``init``: None (a generic guess from the image positions, see ``_generic_macro_guess``),
+    ``"truth"`` (the mock's true lens and source: for tests), or a parameter dict.
+    ``n_starts`` starts around it (source scales spread, see :mod:`jaxcab.fit.optimise`),
+    vmapped in one compiled call; the best is kept and every start is reported.
+    ``sigma_astro``: rms of the image-position term (arcsec). Other keywords go to
+    :func:`~jaxcab.fit.optimise.minimise`.
+    """
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    mock, problem, data = _problem_and_data(mock_or_data)
+    setup = MacroModel(multipoles=model == "epl_shear_multipoles")
+    if init is None:
+        params0 = _generic_macro_guess(mock, setup.multipoles)
+    elif isinstance(init, str):
+        if init != "truth":
+            raise ValueError(f"init must be None, 'truth' or a parameter dict, got {init!r}")
+        t = mock.truth
+        params0 = macro_params(t.lens_params, _truth_source(mock), t.x_images, t.y_images,
+                               multipoles=setup.multipoles)
+    else:
+        params0 = dict(init)
+    opt = minimise(setup, problem, data, params0, positions=ImagePositions(sigma_astro),
+                   n_starts=n_starts, key=jax.random.PRNGKey(seed), jitter=jitter,
+                   max_steps=max_steps, **minimise_options)
+    return _macro_result(setup, opt)
+
+
+def _macro_result(setup: MacroModel, opt: Optimisation) -> FitResult:
+    params = setup.space.to_constrained(jnp.asarray(opt.u_best[0]))
+    mu = np.abs(np.asarray(magnification(setup.lens(params), params["ps_x"], params["ps_y"])))
+    return FitResult(
+        model=setup, params=_np(params), derived=_derived_macro(setup, params),
+        magnifications=mu, log_flux_ratios=np.asarray(log_flux_ratios(mu)),
+        loss=float(opt.loss_best[0]), converged=bool(opt.converged_best[0]),
+        start_losses=opt.loss[0], start_converged=opt.converged[0],
+        start_steps=opt.num_steps[0], loss_start=opt.loss_start,
+        compile_s=opt.compile_s, run_s=opt.run_s,
+    )
+
+
+def cab_init(mock: Mock, init) -> tuple[CABModel, dict]:
+    """``(CABModel, params)`` from ``init``: ``"truth"`` (the CAB quantities of the mock's
+    smooth lens at the true image positions, the true source), a :class:`FitResult` (of the
+    fitted macro lens at the fitted image positions, its source: the paper's advice), or a
+    ``(CABModel, params)`` pair given as is."""
+    if isinstance(init, str):
+        if init != "truth":
+            raise ValueError(f"init must be 'truth', a FitResult or (CABModel, params), "
+                             f"got {init!r}")
+        t = mock.truth
+        m = t.lens_params.macro
+        return cab_model_from_lens(mock.smooth_lens, t.x_images, t.y_images,
+                                   _truth_source(mock), center=(m.center_x, m.center_y))
+    if isinstance(init, FitResult):
+        p = {k: jnp.asarray(v) for k, v in init.params.items()}
+        src = {k: p[k] for k in ("source_center", "R_sersic", "n_sersic", "e_source",
+                                 "beta_shapelets")}
+        c = p["center_lens"]
+        return cab_model_from_lens(init.lens, p["ps_x"], p["ps_y"], src,
+                                   n_max=init.model.n_max, center=(float(c[0]), float(c[1])))
+    if isinstance(init, tuple) and len(init) == 2 and isinstance(init[0], CABModel):
+        return init[0], dict(init[1])
+    raise ValueError(f"init must be 'truth', a FitResult or (CABModel, params), got {init!r}")
+
+
+def fit_cab(
+    mock_or_data,
+    n_realizations: int = 30,
+    init="truth",
+    seed: int = 0,
+    *,
+    n_starts: int = 1,
+    max_steps: int = 300,
+    images=None,
+    **minimise_options: Any,
+) -> CABResult:
+    """CAB fits of ``n_realizations`` noise realisations of the mock's noiseless model
+    (paper §3.2.3), all realisations (and starts) in one vmapped, compiled BFGS call.
+
+    ``init``: see :func:`cab_init`. ``images``: the realisations to fit ``(N_s, ny, nx)``
+    instead of new ones (e.g. the noiseless model, for tests); by default
+    ``mock.noise_realizations(n_realizations, key)`` with a key from ``seed``. Other keywords
+    go to :func:`~jaxcab.fit.optimise.minimise`.
+    """
+    if images is None:
+        if not isinstance(mock_or_data, Mock):
+            raise NotImplementedError("noise resampling needs a Mock for now")
+        if n_realizations < 1:
+            raise ValueError(f"n_realizations must be >= 1, got {n_realizations}")
+        images = mock_or_data.noise_realizations(n_realizations, jax.random.PRNGKey(seed))
+    images = np.asarray(images, dtype=float)
+    if images.ndim == 2:
+        images = images[None]
+    mock, problem, data = _problem_and_data(mock_or_data, images)
+    setup, params0 = cab_init(mock, init)
+    opt = minimise(setup, problem, data, params0, n_starts=n_starts,
+                   key=jax.random.PRNGKey(seed), max_steps=max_steps, **minimise_options)
+    params = jax.vmap(setup.space.to_constrained)(jnp.asarray(opt.u_best))
+    per = np.asarray(log_flux_ratios(cab_magnifications(params)))
+    ok = opt.converged_best & np.all(np.isfinite(per), axis=1)
+    est = geometric_median(per[ok]) if np.any(ok) else np.full(6, np.nan)
+    return CABResult(
+        model=setup, init=_np(params0), params=_np(params), per_realization=per,
+        log_flux_ratios=np.asarray(est), converged=ok, losses=opt.loss, steps=opt.num_steps,
+        best=opt.best, loss_start=opt.loss_start, compile_s=opt.compile_s, run_s=opt.run_s,
+        whiten=opt.whiten,
+    )
