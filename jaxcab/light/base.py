@@ -83,6 +83,36 @@ class LightProfile(eqx.Module):
         return CompositeLight(left + right)
 
 
+class SingleAmplitudeLight(LightProfile):
+    """A profile ``amp * unit(x, y)`` whose only linear amplitude is its field ``amp``.
+
+    Subclasses define the ``amp`` field and ``_unit(x, y)``, the surface brightness at unit
+    amplitude; this class supplies the linear-amplitude interface.
+    """
+
+    @abc.abstractmethod
+    def _unit(self, x, y):
+        """Surface brightness at unit amplitude."""
+
+    def surface_brightness(self, x, y):
+        return self.amp * self._unit(x, y)
+
+    @property
+    def n_linear(self) -> int:
+        return 1
+
+    def basis(self, x, y):
+        return self._unit(x, y)[None]
+
+    @property
+    def amplitudes(self):
+        return jnp.atleast_1d(self.amp)
+
+    def with_amplitudes(self, coeffs):
+        coeffs = _check_amplitudes(type(self).__name__, 1, coeffs)
+        return eqx.tree_at(lambda s: s.amp, self, coeffs[0])
+
+
 class CompositeLight(LightProfile):
     """Sum of light profiles; amplitudes and basis images concatenate in component order."""
 

@@ -29,7 +29,7 @@ from jax.scipy.special import gammaln
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab._checks import as_float, check_range
-from jaxcab.light.base import LightProfile, _broadcast, _check_amplitudes
+from jaxcab.light.base import SingleAmplitudeLight, _broadcast
 
 _N_NEWTON = 4  # from the Ciotti & Bertin start, 3 steps already reach 1e-15 for 0.5 <= n <= 8
 _N_SERIES = 48  # terms of the P(a, x) series: < 1e-14 absolute error for a <= 16, x < a
@@ -108,7 +108,7 @@ def b_n_approx(n: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
     return jnp.maximum(1.9992 * n - 0.3271, 1e-5)
 
 
-class Sersic(LightProfile):
+class Sersic(SingleAmplitudeLight):
     """Elliptical Sérsic light profile (lenstronomy ``SERSIC_ELLIPSE`` convention).
 
     Fields: ``amp`` (surface brightness at R = R_sersic, flux / arcsec²; the one linear
@@ -165,24 +165,6 @@ class Sersic(LightProfile):
         ok = u > 0.0
         t = jnp.where(ok, jnp.where(ok, u, 1.0) ** (0.5 / self.n_sersic), 0.0)
         return jnp.exp(-self.b_n_value * (t - 1.0))
-
-    def surface_brightness(self, x, y):
-        return self.amp * self._unit(x, y)
-
-    @property
-    def n_linear(self) -> int:
-        return 1
-
-    def basis(self, x, y):
-        return self._unit(x, y)[None]
-
-    @property
-    def amplitudes(self):
-        return jnp.atleast_1d(self.amp)
-
-    def with_amplitudes(self, coeffs):
-        coeffs = _check_amplitudes("Sersic", 1, coeffs)
-        return eqx.tree_at(lambda s: s.amp, self, coeffs[0])
 
     def total_flux(self) -> Float[Array, ""]:
         """Flux integrated over the plane, 2 pi n e^b b^(-2n) Gamma(2n) amp R_sersic²."""

@@ -43,7 +43,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab import cosmology as _cosmology
 from jaxcab._checks import as_float, check_range
-from jaxcab.light.base import LightProfile, _broadcast, _check_amplitudes
+from jaxcab.light.base import SingleAmplitudeLight, _broadcast
 from jaxcab.light.sersic import Sersic
 from jaxcab.mocks.lens_sampling import as_rng
 
@@ -324,7 +324,7 @@ def _unit_sb(profile, x, y):
     return profile._unit_eager(x, y)
 
 
-class InterpolatedImage(LightProfile):
+class InterpolatedImage(SingleAmplitudeLight):
     """A pixelated light distribution (a real galaxy stamp) interpolated in the source plane.
 
     The stamp pixel (row i, column j) sits, before rotation, at offset
@@ -410,24 +410,6 @@ class InterpolatedImage(LightProfile):
         row = self.ref_row + (-s * dx + c * dy) / self.pixel_scale
         out = _interpolate(self.image, row, col, self.order)
         return out / self.pixel_scale**2
-
-    def surface_brightness(self, x, y):
-        return self.amp * self._unit(x, y)
-
-    @property
-    def n_linear(self) -> int:
-        return 1
-
-    def basis(self, x, y):
-        return self._unit(x, y)[None]
-
-    @property
-    def amplitudes(self):
-        return jnp.atleast_1d(self.amp)
-
-    def with_amplitudes(self, coeffs):
-        coeffs = _check_amplitudes("InterpolatedImage", 1, coeffs)
-        return eqx.tree_at(lambda s: s.amp, self, coeffs[0])
 
     def total_flux(self) -> Float[Array, ""]:
         """``amp``, the flux integrated over the plane (the image sums to 1)."""
