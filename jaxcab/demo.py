@@ -11,7 +11,7 @@ from jaxcab.lensing import curved_arc_quantities, magnification
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
-from jaxcab.solve import caustics, critical_curves, point_in_caustic, solve_lens_equation
+from jaxcab.solve import critical_curves_and_caustics, point_in_caustic, solve_lens_equation
 
 
 def demo_lens():
@@ -39,8 +39,7 @@ def run_lens_demo(out_dir: str | Path = "jaxcab_demo", *, beta=(0.03, -0.02), lo
     t0 = time.perf_counter()
     lens = demo_lens()
     log("[1/4] critical curves and caustics ...")
-    crit = critical_curves(lens)
-    caus = caustics(lens)
+    crit, caus = critical_curves_and_caustics(lens)
     inside = any(bool(point_in_caustic(c, *beta)) for c in caus.tangential)
     where = "inside" if inside else "OUTSIDE"
     log(f"      source at beta = {beta} is {where} the tangential caustic")
