@@ -11,8 +11,13 @@ Both work on a :class:`~jaxcab.mocks.Mock` (data, instrument, cutouts); hand-bui
   realisations (paper Eq. log_FR_estimator); the failed ones stay in ``per_realization`` and
   ``converged``.
 
-Uncertainties (``covariance``, ``sigma``, ``sigma_stat``, ``sigma_sys``) need the posterior
-sampler and the systematic budget; they are ``None`` until those exist.
+Uncertainties (``sample=True``; NUTS, :mod:`jaxcab.fit.sample`): macromodel ``covariance`` =
+the 6 x 6 covariance of the flux-ratio draws, ``sigma`` = the half-width of their central 50%
+credible interval (the paper's choice, §4), ``sigma_std`` their std; CAB: NUTS on one
+realisation gives Sigma_MCMC, ``sigma_stat`` = Sigma_stat (Sigma_MCMC / N_s or the empirical
+fallback, :func:`jaxcab.stats.statistical_covariance`), ``sigma_sys`` = Sigma_sys from
+``(sigma_s, c)``, ``covariance`` = their sum, ``sigma`` = sqrt of its diagonal. With
+``sample=False`` (the default) all of them stay ``None``: nothing is faked.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from jaxcab.fit.models import (
     source_params,
 )
 from jaxcab.fit.optimise import Optimisation, minimise
+from jaxcab.fit.sample import DEFAULT_SIGMA_S, Posterior, cab_uncertainty, sample_posterior
 from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
 from jaxcab.lensing import magnification, ray_shoot
 from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
@@ -56,8 +62,10 @@ class FitResult:
     the lens; ``magnifications`` (4,) |mu| and ``log_flux_ratios`` (6,) at the fitted image
     positions; ``loss`` (-log L + weak prior) and ``converged`` of the best start;
     ``start_losses``, ``start_converged``, ``start_steps`` (n_starts,) of every start;
-    ``loss_start`` (the guess); ``compile_s``, ``run_s``. ``covariance``, ``sigma``: None
-    (posterior sampling comes later)."""
+    ``loss_start`` (the guess); ``compile_s``, ``run_s``. With ``sample=True``:
+    ``posterior`` (:class:`~jaxcab.fit.sample.Posterior`), ``covariance`` (6, 6) of the
+    flux-ratio draws, ``sigma`` (6,) half-width of their central 50% credible interval (the
+    paper's macromodel sigma_ij), ``sigma_std`` (6,) their std; otherwise None."""
 
     model: MacroModel
     params: dict[str, np.ndarray]
@@ -74,6 +82,8 @@ class FitResult:
     run_s: float
     covariance: np.ndarray | None = None
     sigma: np.ndarray | None = None
+    sigma_std: np.ndarray | None = None
+    posterior: Posterior | None = None
 
     @property
     def lens(self):
@@ -91,8 +101,11 @@ class CABResult:
     (best start of each realisation), ``converged_all``; ``losses``, ``steps``
     (N_s, n_starts); ``best`` (N_s,) start index; ``loss_start`` (the guess on realisation
     0); ``compile_s``, ``run_s`` (the one vmapped call); ``whiten`` the optimiser's
-    preconditioner (``minimise(whiten=...)`` repeats a fit exactly). ``covariance``, ``sigma``,
-    ``sigma_stat``, ``sigma_sys``: None until the sampler and the systematic budget exist.
+    preconditioner (``minimise(whiten=...)`` repeats a fit exactly). With ``sample=True``
+    (Appendix C): ``posterior`` (NUTS on realisation ``sampled_realization``),
+    ``sigma_stat`` (6, 6) Sigma_stat and ``stat_kind`` ("mcmc" | "empirical"),
+    ``sigma_sys`` (6, 6) Sigma_sys of ``(sigma_s, c)``, ``covariance`` (6, 6) their sum,
+    ``sigma`` (6,) sqrt of its diagonal; otherwise None.
     """
 
     model: CABModel
@@ -112,6 +125,11 @@ class CABResult:
     sigma: np.ndarray | None = None
     sigma_stat: np.ndarray | None = None
     sigma_sys: np.ndarray | None = None
+    stat_kind: str | None = None
+    sigma_s: float | None = None
+    c: float | None = None
+    posterior: Posterior | None = None
+    sampled_realization: int | None = None
 
     @property
     def converged_all(self) -> bool:
@@ -184,6 +202,8 @@ def fit_macromodel(
     max_steps: int = 500,
     jitter: float = 1.0,
     sigma_astro: float = DEFAULT_SIGMA_ASTRO,
+    sample: bool = False,
+    sample_options: dict | None = None,
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
@@ -192,7 +212,9 @@ def fit_macromodel(
     ``"truth"`` (the mock's true lens and source: for tests), or a parameter dict.
     ``n_starts`` starts around it (source scales spread, see :mod:`jaxcab.fit.optimise`),
     vmapped in one compiled call; the best is kept and every start is reported.
-    ``sigma_astro``: rms of the image-position term (arcsec). Other keywords go to
+    ``sigma_astro``: rms of the image-position term (arcsec). ``sample``: NUTS from the
+    best fit (:func:`~jaxcab.fit.sample.sample_posterior`, options ``sample_options``) fills
+    ``covariance``, ``sigma``, ``sigma_std``, ``posterior``. Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise`.
     """
     if model not in MODELS:
@@ -209,10 +231,27 @@ def fit_macromodel(
                                multipoles=setup.multipoles)
     else:
         params0 = dict(init)
-    opt = minimise(setup, problem, data, params0, positions=ImagePositions(sigma_astro),
+    positions = ImagePositions(sigma_astro)
+    opt = minimise(setup, problem, data, params0, positions=positions,
                    n_starts=n_starts, key=jax.random.PRNGKey(seed), jitter=jitter,
                    max_steps=max_steps, **minimise_options)
-    return _macro_result(setup, opt)
+    result = _macro_result(setup, opt)
+    if not sample:
+        return result
+    post = sample_posterior(setup, problem, data, result.params, positions=positions,
+                            **_sample_kwargs(setup, params0, opt, seed, sample_options,
+                                             minimise_options))
+    return dataclasses.replace(result, covariance=post.covariance, sigma=post.half_width_50,
+                               sigma_std=post.std, posterior=post)
+
+
+def _sample_kwargs(setup, params0, opt: Optimisation, seed, sample_options, minimise_options):
+    """The sampler's keywords: the optimiser's u_ref (the guess) and preconditioner, a key
+    from ``seed``, then ``sample_options`` (the sampler's own prior_width default: 1)."""
+    kw = dict(u_ref=setup.space.to_unconstrained(params0), whiten=opt.whiten,
+              key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
+    kw.update(sample_options or {})
+    return kw
 
 
 def _macro_result(setup: MacroModel, opt: Optimisation) -> FitResult:
@@ -262,6 +301,10 @@ def fit_cab(
     n_starts: int = 1,
     max_steps: int = 300,
     images=None,
+    sample: bool = False,
+    sample_options: dict | None = None,
+    sigma_s: float = DEFAULT_SIGMA_S,
+    c: float | None = None,
     **minimise_options: Any,
 ) -> CABResult:
     """CAB fits of ``n_realizations`` noise realisations of the mock's noiseless model
@@ -269,8 +312,12 @@ def fit_cab(
 
     ``init``: see :func:`cab_init`. ``images``: the realisations to fit ``(N_s, ny, nx)``
     instead of new ones (e.g. the noiseless model, for tests); by default
-    ``mock.noise_realizations(n_realizations, key)`` with a key from ``seed``. Other keywords
-    go to :func:`~jaxcab.fit.optimise.minimise`.
+    ``mock.noise_realizations(n_realizations, key)`` with a key from ``seed``. ``sample``:
+    NUTS (``sample_options``: :func:`~jaxcab.fit.sample.sample_posterior`) on the first
+    converged realisation for Sigma_MCMC, then the budget of
+    :func:`~jaxcab.fit.sample.cab_uncertainty` with ``sigma_s`` and ``c`` (default: the
+    paper's baseline 0.030 and c = sqrt(0.24) sigma_s; re-estimate them with high-SNR mocks of
+    your set-up). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
     """
     if images is None:
         if not isinstance(mock_or_data, Mock):
@@ -289,9 +336,24 @@ def fit_cab(
     per = np.asarray(log_flux_ratios(cab_magnifications(params)))
     ok = opt.converged_best & np.all(np.isfinite(per), axis=1)
     est = geometric_median(per[ok]) if np.any(ok) else np.full(6, np.nan)
-    return CABResult(
+    result = CABResult(
         model=setup, init=_np(params0), params=_np(params), per_realization=per,
         log_flux_ratios=np.asarray(est), converged=ok, losses=opt.loss, steps=opt.num_steps,
         best=opt.best, loss_start=opt.loss_start, compile_s=opt.compile_s, run_s=opt.run_s,
         whiten=opt.whiten,
     )
+    if not sample:
+        return result
+    if not np.any(ok):
+        raise ValueError("no realisation converged: nothing to sample from (see converged)")
+    k = int(np.flatnonzero(ok)[0])
+    data_k = make_data(problem, images[k], mock.noise)
+    params_k = {name: v[k] for name, v in result.params.items()}
+    post = sample_posterior(setup, problem, data_k, params_k,
+                            **_sample_kwargs(setup, params0, opt, seed, sample_options,
+                                             minimise_options))
+    budget = cab_uncertainty(per[ok], post.covariance, sigma_s=sigma_s, c=c)
+    return dataclasses.replace(
+        result, covariance=budget.covariance, sigma=budget.sigma, sigma_stat=budget.sigma_stat,
+        sigma_sys=budget.sigma_sys, stat_kind=budget.stat_kind, sigma_s=budget.sigma_s,
+        c=budget.c, posterior=post, sampled_realization=k)
