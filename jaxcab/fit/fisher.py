@@ -1,0 +1,421 @@
+"""Fisher forecasts of the log flux ratios of a quad (no fit needed).
+
+At a parameter point ``p`` (the truth, or a fit), for the cutout imaging likelihood with
+Gaussian pixel noise of (diagonal) variance ``C``:
+
+    F = J^T C^-1 J,   J = d m / d p,
+
+``m`` the noiseless model pixels of the cutouts (mask pixels only), ``J`` by forward-mode
+autodiff (``jax.jacfwd``) of :func:`~jaxcab.likelihood.render_cutouts` with the linear
+amplitudes held at their solved values. ``C`` is the model-based variance
+``sigma_bkg² + max(m, 0) / t_exp`` of that model (the likelihood's ``C_D_model``; equal to the
+expected data variance at the truth), or the square of a given noise map. The dependence of
+``C`` on the parameters is left out, as the likelihood leaves out ``log det C``; at a
+zero-residual point ``F`` is then exactly the Hessian of ``-log L`` (the Gauss-Newton terms
+with ``m - d`` vanish).
+
+Parameters: the named, *constrained* parameters of :mod:`jaxcab.fit.models` (the dict a fit
+returns, or the truth), flattened in :class:`~jaxcab.fit.transforms.ParameterSpace` order
+(sorted names; arrays element by element, named ``"lambda_tan[2]"``). Units are those of the
+models, so a Gaussian prior is ``{name: sigma}`` in those units (added as ``1 / sigma²`` on the
+diagonal).
+
+Linear amplitudes (Sérsic + shapelet basis, point-source fluxes; ``amp[k]`` in design-matrix
+order): ``profile_linear=True`` (the default) replaces the full matrix by the Schur complement
+
+    F_nl - F_nl,lin F_lin,lin^-1 F_lin,nl,
+
+whose inverse is exactly the nonlinear block of the inverse of the full matrix: marginalising
+the amplitudes of a Gaussian is the same as profiling them. It is the default because the
+likelihood solves the amplitudes (the fit never sees them), the flux ratios do not depend on
+them, and the ~26 nearly collinear shapelet columns would otherwise dominate the condition
+number of ``F`` and the degeneracy report. ``profile_linear=False`` keeps them as parameters
+(named ``amp[k]``) and gives the same nonlinear marginal covariance (tested).
+
+Propagation: ``Cov(F_ij) = G F^-1 G^T`` with ``G = d F_ij / d p`` by autodiff: CAB from
+``|lambda_rad lambda_tan|`` of each cutout (paper Eq. mag_CAB), macromodel from ``|mu|`` of the
+lens at the point-source positions. Flux-ratio order: :data:`jaxcab.stats.PAIRS`.
+
+The CAB scaling gauge. The CAB set-up (paper Eq. CAB_SIE+MST, with ``alpha0_k = theta_k -
+beta_q``) is exactly invariant under a source-plane scaling about ``beta_q``: every stretch
+``lambda_rad``, ``lambda_tan`` and ``dtan_lambda_tan`` times ``c``, the source's
+``R_sersic``, ``beta_shapelets`` and ``source_center - beta_q`` divided by ``c`` (a mass-sheet
+transformation of the local model) leave every pixel unchanged, and also every flux ratio
+(``G t = 0`` for its tangent ``t``). So the CAB Fisher matrix is exactly singular along ``t``
+(measured: smallest/largest eigenvalue 3e-17). ``cab_gauge=True`` (the default) adds
+information along that one direction only (unit information in Jacobi-scaled units); since
+``G t = 0`` the flux-ratio covariance does not depend on how much (exact for an exact null
+direction), and the parameter covariance is that of the gauge where the scale is fixed.
+With ``cab_gauge=False`` the singular matrix raises, as below.
+
+Singular or ill-conditioned ``F`` raises ``ValueError`` (never a silent inverse): the
+condition number is that of the Jacobi-scaled matrix ``D^-1/2 F D^-1/2`` (``D = diag F``,
+so that parameters in different units compare), and the message names the parameters that
+do not enter at all (``D = 0``) or the leading entries of the eigenvectors of the smallest
+eigenvalues.
+"""
+
+# jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
+# ruff: noqa: F722
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from jaxcab.fit.models import CABModel, MacroModel, cab_magnifications, macro_params
+from jaxcab.fit.transforms import ParameterSpace
+from jaxcab.imaging.noise import variance
+from jaxcab.lensing import magnification
+from jaxcab.likelihood.design import design_matrix, render_cutouts, with_amplitudes
+from jaxcab.likelihood.imaging import log_likelihood
+from jaxcab.likelihood.problem import CutoutData, CutoutProblem, make_data, make_problem
+from jaxcab.stats import PAIR_LABELS, log_flux_ratios
+
+#: condition number of the Jacobi-scaled Fisher matrix above which it is refused
+DEFAULT_COND_MAX = 1e12
+
+METHODS = ("cab", "macro")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Forecast:
+    """A Fisher forecast (see the module docstring).
+
+    - ``fisher`` (n, n): the Fisher matrix (priors included; amplitudes profiled out or
+      included, ``profile_linear``), in the order of ``parameter_names``;
+    - ``covariance`` (n, n): its inverse;
+    - ``log_flux_ratios`` (6,): F_ij at the parameter point; ``flux_ratio_jacobian`` (6, n): G;
+    - ``log_flux_ratio_covariance`` (6, 6) = G F^-1 G^T; ``sigma`` (6,) its root diagonal;
+      ``correlation`` (6, 6);
+    - ``condition_number``: of the Jacobi-scaled ``fisher``; ``n_pixels``; ``method``.
+    """
+
+    fisher: np.ndarray
+    covariance: np.ndarray
+    parameter_names: tuple[str, ...]
+    log_flux_ratios: np.ndarray
+    flux_ratio_jacobian: np.ndarray
+    log_flux_ratio_covariance: np.ndarray
+    sigma: np.ndarray
+    correlation: np.ndarray
+    condition_number: float
+    n_pixels: int
+    method: str
+    profile_linear: bool
+
+    labels: tuple[str, ...] = PAIR_LABELS
+
+    def parameter_sigma(self) -> dict[str, float]:
+        """Marginal 1-sigma of every parameter, by name."""
+        s = np.sqrt(np.diag(self.covariance))
+        return dict(zip(self.parameter_names, (float(v) for v in s), strict=True))
+
+
+# ------------------------------------------------------------------------ the algebra
+def gaussian_fisher(
+    jac: Float[np.ndarray, "P n"], var: Float[np.ndarray, " P"]
+) -> np.ndarray:
+    """``J^T diag(var)^-1 J`` (symmetrised)."""
+    jac = np.asarray(jac, dtype=float)
+    f = jac.T @ (jac / np.asarray(var, dtype=float)[:, None])
+    return 0.5 * (f + f.T)
+
+
+def _element_names(space: ParameterSpace) -> tuple[str, ...]:
+    names = []
+    for name, shape in zip(space.names, space.shapes, strict=True):
+        if shape == ():
+            names.append(name)
+        else:
+            names.extend(f"{name}[{','.join(map(str, idx))}]" for idx in np.ndindex(*shape))
+    return tuple(names)
+
+
+def _degeneracy_report(eigval, eigvec, names, n_dirs=3, n_top=3) -> str:
+    lines = []
+    for k in range(min(n_dirs, eigval.size)):
+        v = eigvec[:, k]
+        top = np.argsort(-np.abs(v))[:n_top]
+        terms = " ".join(f"{v[i]:+.2f} {names[i]}" for i in top)
+        lines.append(f"  eigenvalue {eigval[k]:.3g}: {terms}")
+    return "\n".join(lines)
+
+
+def invert_fisher(
+    fisher: Float[np.ndarray, "n n"],
+    names: Sequence[str],
+    *,
+    cond_max: float = DEFAULT_COND_MAX,
+    what: str = "Fisher matrix",
+) -> tuple[np.ndarray, float]:
+    """``(F^-1, condition number)`` of a symmetric Fisher matrix, via its Jacobi-scaled
+    eigen-decomposition. ``ValueError`` if a parameter has no information (``F_ii <= 0``:
+    named), or the scaled matrix is not positive definite or has a condition number above
+    ``cond_max`` (the most degenerate directions named)."""
+    f = np.asarray(fisher, dtype=float)
+    names = tuple(names)
+    if f.ndim != 2 or f.shape[0] != f.shape[1] or f.shape[0] != len(names):
+        raise ValueError(f"{what}: need a square matrix with one name per row, got "
+                         f"{f.shape} and {len(names)} names")
+    if not np.all(np.isfinite(f)):
+        raise ValueError(f"{what} is not finite (a NaN/inf derivative of the model)")
+    d = np.diag(f)
+    dead = [n for n, v in zip(names, d, strict=True) if not v > 0]
+    if dead:
+        raise ValueError(f"{what} is singular: no information on {', '.join(dead)} (the "
+                         "model does not depend on them); fix them or add a prior")
+    s = 1.0 / np.sqrt(d)
+    fs = s[:, None] * f * s[None, :]
+    w, v = np.linalg.eigh(0.5 * (fs + fs.T))
+    cond = float(w[-1] / w[0]) if w[0] > 0 else np.inf
+    if not cond <= cond_max:
+        raise ValueError(
+            f"{what} is singular or ill-conditioned (condition number {cond:.3g} of the "
+            f"Jacobi-scaled matrix > {cond_max:.3g}); most degenerate directions (scaled "
+            f"units, top parameters):\n{_degeneracy_report(w, v, names)}\n"
+            "fix some of these parameters or add priors on them"
+        )
+    inv = (v / w[None, :]) @ v.T
+    cov = s[:, None] * inv * s[None, :]
+    return 0.5 * (cov + cov.T), cond
+
+
+def profile_fisher(
+    fisher: Float[np.ndarray, "n n"], n_keep: int, names: Sequence[str], *,
+    cond_max: float = DEFAULT_COND_MAX,
+) -> np.ndarray:
+    """Schur complement ``F_aa - F_ab F_bb^-1 F_ba`` of the last ``n - n_keep`` parameters
+    (the ``b`` block, e.g. the linear amplitudes) of a Fisher matrix: the information on the
+    first ``n_keep`` with the others marginalised. ``F_bb`` is checked by
+    :func:`invert_fisher`."""
+    f = np.asarray(fisher, dtype=float)
+    b_inv, _ = invert_fisher(f[n_keep:, n_keep:], tuple(names)[n_keep:], cond_max=cond_max,
+                             what="Fisher matrix of the linear amplitudes")
+    fab = f[:n_keep, n_keep:]
+    out = f[:n_keep, :n_keep] - fab @ b_inv @ fab.T
+    return 0.5 * (out + out.T)
+
+
+# ------------------------------------------------------------------- model derivatives
+def _flat(space: ParameterSpace, params) -> jnp.ndarray:
+    return jnp.concatenate([jnp.ravel(jnp.asarray(params[n], jnp.float64))
+                            for n in space.names])
+
+
+@eqx.filter_jit
+def _model_jacobians(setup, problem: CutoutProblem, v, amps, idx):
+    """Model pixels, ``dm/dp`` (P, n) at fixed amplitudes, and the amplitude columns
+    (P, n_lin), on the mask pixels ``idx`` of the flattened cutout stack."""
+    space = setup.space
+
+    def pixels(vec):
+        lens, src, ps = setup.build(space.split(vec))
+        src, ps = with_amplitudes(src, ps, amps)
+        return jnp.ravel(render_cutouts(problem, lens, src, ps))[idx]
+
+    lens, src, ps = setup.build(space.split(v))
+    cols = design_matrix(problem, lens, src, ps).reshape(amps.shape[0], -1)[:, idx]
+    return pixels(v), jax.jacfwd(pixels)(v), cols.T
+
+
+def cab_scaling_direction(setup: CABModel, params) -> np.ndarray:
+    """The tangent ``t`` (n,) of the CAB source-plane scaling (module docstring), in flat
+    constrained-parameter order: the likelihood and the flux ratios are constant along it."""
+    space = setup.space
+    sl = space.slices()
+    t = np.zeros(space.size)
+    for name in ("lambda_rad", "lambda_tan", "dtan_lambda_tan"):
+        t[sl[name]] = np.asarray(params[name])
+    for name in ("R_sersic", "beta_shapelets"):
+        t[sl[name]] = -np.asarray(params[name])
+    t[sl["source_center"]] = -(np.asarray(params["source_center"])
+                               - np.asarray(setup.quasar_source))
+    return t
+
+
+def _add_direction(fisher: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``fisher`` plus unit information (Jacobi-scaled units) along direction ``t``."""
+    d = np.sqrt(np.maximum(np.diag(fisher), 0.0))
+    ts = t * np.where(d > 0, d, 1.0)
+    ts = ts / np.linalg.norm(ts)
+    u = ts * d
+    return fisher + np.outer(u, u)
+
+
+def _log_flux_ratio_fn(setup):
+    space = setup.space
+    if isinstance(setup, CABModel):
+        return lambda v: log_flux_ratios(cab_magnifications(space.split(v)))
+
+    def macro(v):
+        p = space.split(v)
+        return log_flux_ratios(magnification(setup.lens(p), p["ps_x"], p["ps_y"]))
+
+    return macro
+
+
+# --------------------------------------------------------------------------- inputs
+def _problem_and_data(mock_or_data):
+    from jaxcab.mocks.mock import Mock
+
+    if isinstance(mock_or_data, Mock):
+        m = mock_or_data
+        problem = make_problem(m.frame, m.cutouts, m.psf, m.supersampling)
+        # the expected data: the noiseless model (the forecast does not depend on a draw)
+        return m, problem, make_data(problem, m.model, m.noise)
+    if (isinstance(mock_or_data, tuple) and len(mock_or_data) == 2
+            and isinstance(mock_or_data[0], CutoutProblem)
+            and isinstance(mock_or_data[1], CutoutData)):
+        problem, data = mock_or_data
+        if data.batched:
+            raise ValueError("fisher_forecast needs one data set, not a batch of realisations")
+        return None, problem, data
+    raise ValueError("mock_or_data must be a jaxcab Mock or a (CutoutProblem, CutoutData) "
+                     f"pair, got {type(mock_or_data).__name__}")
+
+
+def _setup_and_params(mock, params, method, model):
+    from jaxcab.fit.results import CABResult, FitResult, _truth_source, cab_init
+
+    if isinstance(params, tuple) and len(params) == 2 and isinstance(
+            params[0], CABModel | MacroModel):
+        model, params = params
+    if isinstance(params, FitResult):
+        model = params.model if model is None else model
+        params = params.params
+    if isinstance(params, CABResult):
+        raise ValueError("pass one realisation of a CABResult: "
+                         "(result.model, {k: v[i] for k, v in result.params.items()})")
+    if isinstance(params, str):
+        if params != "truth" or mock is None:
+            raise ValueError(f"params must be a parameter dict, a (model, dict) pair, a "
+                             f"FitResult, or 'truth' with a Mock; got {params!r}")
+        t = mock.truth
+        if method == "cab":
+            cab, params = cab_init(mock, "truth")
+            model = cab if model is None else model
+        else:
+            multi = model.multipoles if isinstance(model, MacroModel) else False
+            params = macro_params(t.lens_params, _truth_source(mock), t.x_images, t.y_images,
+                                  multipoles=multi)
+    if not isinstance(params, Mapping):
+        raise ValueError(f"params must be a parameter dict, got {type(params).__name__}")
+    if model is None:
+        if method == "macro":
+            model = MacroModel(multipoles="multipole_1" in params)
+        elif mock is not None:
+            # alpha0_k = theta_k - beta_q: beta_q fixed at the mock's true source position
+            model = CABModel.from_signs(params["lambda_rad"], params["lambda_tan"],
+                                        params["s_tan"], np.asarray(mock.truth.beta))
+        else:
+            raise ValueError("a CAB forecast on hand-built data needs model=CABModel(...) "
+                             "(its quasar_source fixes the shifts alpha0)")
+    want = CABModel if method == "cab" else MacroModel
+    if not isinstance(model, want):
+        raise ValueError(f"method={method!r} needs a {want.__name__}, got "
+                         f"{type(model).__name__}")
+    params = {k: jnp.asarray(v, jnp.float64) for k, v in params.items()}
+    model.space.validate(params)
+    return model, params
+
+
+def _prior_diagonal(priors, space: ParameterSpace) -> np.ndarray:
+    out = np.zeros(space.size)
+    if not priors:
+        return out
+    sl = space.slices()
+    for name, sigma in priors.items():
+        if name not in sl:
+            raise ValueError(f"prior on unknown parameter {name!r}; parameters: {space.names}")
+        shape = space.shapes[space.names.index(name)]
+        s = np.broadcast_to(np.asarray(sigma, dtype=float), shape).ravel()
+        if not np.all(np.isfinite(s) & (s > 0)):
+            raise ValueError(f"prior sigma of {name!r} must be finite and > 0, got {sigma!r}")
+        out[sl[name]] = 1.0 / s**2
+    return out
+
+
+# ------------------------------------------------------------------------ entry point
+def fisher_forecast(
+    mock_or_data,
+    params="truth",
+    method: str = "cab",
+    *,
+    model: CABModel | MacroModel | None = None,
+    profile_linear: bool = True,
+    cab_gauge: bool = True,
+    priors: Mapping[str, float | Float[Array, ...]] | None = None,
+    cond_max: float = DEFAULT_COND_MAX,
+) -> Forecast:
+    """Fisher forecast of the six log flux ratios (see the module docstring).
+
+    ``mock_or_data``: a :class:`~jaxcab.mocks.Mock` (its noiseless model is the expected
+    data) or a ``(CutoutProblem, CutoutData)`` pair (one data set). ``params``: the
+    constrained parameter dict of the set-up (names: :mod:`jaxcab.fit.models`), a
+    ``(model, params)`` pair, a :class:`~jaxcab.fit.results.FitResult` (macro), or
+    ``"truth"`` (Mock only: the true lens and source, for CAB the CAB quantities of the
+    true lens as :func:`~jaxcab.fit.results.cab_init`). ``method``: ``"cab"`` or
+    ``"macro"``; ``model``: the set-up (default: a ``MacroModel`` with multipoles iff the
+    dict has them; a ``CABModel`` with the signs of the params and ``quasar_source`` the
+    mock's true source position). ``profile_linear``: profile the linear amplitudes out
+    (default) or keep them as parameters. ``priors``: ``{name: sigma}`` Gaussian priors
+    (constrained units; scalar or the parameter's shape). ``cab_gauge``: fix the CAB's exact
+    scaling degeneracy (module docstring; ignored for the macromodel). ``cond_max``: see
+    :func:`invert_fisher`. The amplitudes are solved against the data at ``params``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    mock, problem, data = _problem_and_data(mock_or_data)
+    setup, params = _setup_and_params(mock, params, method, model)
+    space = setup.space
+    names = _element_names(space)
+    v = _flat(space, params)
+
+    res = log_likelihood(problem, data, *setup.build(params))
+    amps = jnp.asarray(res.amplitudes)
+    idx = np.flatnonzero(np.asarray(problem.mask).ravel())
+    m, jac, cols = (np.asarray(a) for a in _model_jacobians(setup, problem, v, amps, idx))
+    if data.fixed_variance is None:
+        var = np.asarray(variance(m, data.noise))
+    else:
+        var = np.asarray(data.fixed_variance).ravel()[idx]
+
+    n = space.size
+    amp_names = tuple(f"amp[{k}]" for k in range(cols.shape[1]))
+    full = gaussian_fisher(np.concatenate([jac, cols], axis=1), var)
+    full[:n, :n] += np.diag(_prior_diagonal(priors, space))
+    if profile_linear:
+        fisher = profile_fisher(full, n, names + amp_names, cond_max=cond_max)
+        all_names = names
+    else:
+        fisher, all_names = full, names + amp_names
+    if cab_gauge and isinstance(setup, CABModel):
+        t = cab_scaling_direction(setup, params)
+        if not profile_linear:
+            # the amplitudes' response along t (zero if the basis is scale-free)
+            b_inv, _ = invert_fisher(full[n:, n:], amp_names, cond_max=cond_max,
+                                     what="Fisher matrix of the linear amplitudes")
+            t = np.concatenate([t, -b_inv @ full[n:, :n] @ t])
+        fisher = _add_direction(fisher, t)
+    cov, cond = invert_fisher(fisher, all_names, cond_max=cond_max)
+
+    fr_fn = _log_flux_ratio_fn(setup)
+    fr = np.asarray(fr_fn(v))
+    g = np.zeros((6, len(all_names)))
+    g[:, :n] = np.asarray(jax.jacfwd(fr_fn)(v))
+    fr_cov = g @ cov @ g.T
+    fr_cov = 0.5 * (fr_cov + fr_cov.T)
+    sigma = np.sqrt(np.diag(fr_cov))
+    return Forecast(
+        fisher=fisher, covariance=cov, parameter_names=all_names, log_flux_ratios=fr,
+        flux_ratio_jacobian=g, log_flux_ratio_covariance=fr_cov, sigma=sigma,
+        correlation=fr_cov / np.outer(sigma, sigma), condition_number=cond,
+        n_pixels=int(idx.size), method=method, profile_linear=profile_linear,
+    )
