@@ -8,6 +8,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from jaxcab import stats  # noqa: E402
+from jaxcab.fit.fisher import Forecast, fisher_forecast  # noqa: E402
 from jaxcab.fit.results import CABResult, FitResult, fit_cab, fit_macromodel  # noqa: E402
 from jaxcab.imaging.cutouts import Cutout, make_cutouts  # noqa: E402
 from jaxcab.imaging.grid import PixelGrid  # noqa: E402
@@ -60,7 +61,8 @@ from jaxcab.solve import (  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
-    "CABResult", "CutoutProblem", "FitResult", "LikelihoodResult", "PerCutout", "PixelPSF",
+    "CABResult", "CutoutProblem", "Forecast", "fisher_forecast", "FitResult", "LikelihoodResult",
+    "PerCutout", "PixelPSF",
     "SimulatedImage", "fit_cab", "fit_macromodel", "log_likelihood", "make_data", "make_problem",
     "per_cutout", "simulate_image", "stats",
     "EPL", "NFW", "SIE", "SIS", "CompositeLens", "CompositeLight", "ConvergenceSheet",
