@@ -1,0 +1,371 @@
+"""Posterior sampling of a fit set-up by NUTS (blackjax), started at the best fit (paper §3.2:
+"estimating the posterior probability distribution ... with MCMC sampling").
+
+The target, on the unconstrained parameters ``u`` of the set-up's
+:class:`~jaxcab.fit.transforms.ParameterSpace`::
+
+    log p(u) = log L_marg(params(u))              imaging, linear amplitudes marginalised
+             + log_prior(params(u))               user prior on the constrained values (default 0)
+             + log |det d params / d u|           the transforms' Jacobian
+             - |u - u_ref|² / (2 prior_width²)    the optimiser's weak regulariser
+
+``log L_marg`` is :func:`~jaxcab.likelihood.log_likelihood` with ``marginalize=True``
+(amplitudes integrated out analytically under a flat prior), plus the image-position term
+when ``positions`` is given (the macromodel). With the default ``log_prior`` the prior is flat
+in the constrained parameters inside the transforms' domains (q < 1, 0.5 < n < 8, ...). The
+weak Gaussian in ``u`` (same ``prior_width`` and ``u_ref`` as the optimiser's loss,
+:mod:`~jaxcab.fit.optimise`) keeps the posterior proper along exactly flat directions (the
+CAB's mass-sheet-like rescaling of the stretches with the source size, where a flat prior
+times the log-transform's Jacobian ``exp(u)`` would drift to infinity). The sampler's
+default ``prior_width`` is 1 (the optimiser's is 10): measured on the small CAB mock of
+tests/test_sample.py, at 10 NUTS wanders along the flat directions (sigma ~ 9 units), the
+step size collapses to 0.015 and 40% of the draws diverge; at 1 the step size is 0.08, no
+draw diverges, split R-hat < 1.05 and the flux-ratio sigmas match the inverse-Hessian ones
+within 0.92-1.18 (the flux ratios do not depend on those directions; the Laplace sigma of F
+changes by < 10% between the two widths).
+
+Preconditioning: NUTS runs in whitened coordinates ``z``, ``u = u_best + T z`` with
+``T T^T ~ H^-1`` from the Hessian of the loss at the best fit (the optimiser's
+:func:`~jaxcab.fit.optimise.whitening`), so that the posterior is close to a unit Gaussian
+and window adaptation (step size and diagonal mass matrix, blackjax) converges in a few
+hundred steps even though the parameters differ in scale by orders of magnitude.
+
+Kernels in blackjax style: :func:`warmup` and :func:`sample_chunk` are pure functions of a
+log density (jit them, as :func:`run_nuts` does); :func:`run_nuts` drives them chunk by chunk
+with a log line per chunk; :func:`sample_posterior` is the entry point for a fit set-up and
+returns a :class:`Posterior` (constrained samples, |mu| and log flux ratios per sample,
+diagnostics).
+"""
+
+# jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
+# ruff: noqa: F722
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+import blackjax
+import jax
+import jax.numpy as jnp
+import numpy as np
+from blackjax.diagnostics import effective_sample_size, potential_scale_reduction
+from jaxtyping import Array, Float
+
+from jaxcab.fit.models import CABModel, MacroModel, cab_magnifications
+from jaxcab.fit.optimise import fd_hessian, whitening
+from jaxcab.lensing import magnification
+from jaxcab.likelihood.imaging import log_likelihood
+from jaxcab.likelihood.positions import ImagePositions
+from jaxcab.likelihood.problem import CutoutData, CutoutProblem
+from jaxcab.stats import log_flux_ratios
+
+logger = logging.getLogger(__name__)
+
+LogDensity = Callable[[Array], Array]
+
+
+# ---------------------------------------------------------------------- the log density
+def log_density(model, problem: CutoutProblem, data: CutoutData, *,
+                positions: ImagePositions | None = None, prior_width: float = 10.0,
+                u_ref=None, log_prior: Callable | None = None) -> LogDensity:
+    """``log p(u)`` of the module docstring for one (non-batched) :class:`CutoutData`, as a
+    plain (not compiled) function of the flat unconstrained vector ``u``."""
+    if data.batched:
+        raise ValueError("log_density needs one data set, not a batch of realisations")
+    space = model.space
+    u_ref = jnp.zeros(space.size) if u_ref is None else jnp.asarray(u_ref, jnp.float64)
+
+    def fn(u):
+        params = space.to_constrained(u)
+        res = log_likelihood(problem, data, *model.build(params), positions=positions,
+                             marginalize=True)
+        lp = res.log_likelihood + space.log_det_jacobian(u)
+        lp = lp - 0.5 * jnp.sum(((u - u_ref) / prior_width) ** 2)
+        if log_prior is not None:
+            lp = lp + log_prior(params)
+        return jnp.where(jnp.isfinite(lp), lp, -jnp.inf)  # NUTS rejects, never propagates NaN
+
+    return fn
+
+
+def magnifications(model, params) -> Array:
+    """|mu| (..., 4) of the set-up's images: the macro lens at the point-source positions, or
+    ``|lambda_rad lambda_tan|`` of each CAB model at theta0."""
+    if isinstance(model, CABModel):
+        return cab_magnifications(params)
+    if isinstance(model, MacroModel):
+        return jnp.abs(magnification(model.lens(params), params["ps_x"], params["ps_y"]))
+    raise TypeError(f"model must be a MacroModel or CABModel, got {type(model).__name__}")
+
+
+# ------------------------------------------------------------------------------ kernels
+class Chain(NamedTuple):
+    """Draws of :func:`sample_chunk` / :func:`run_nuts` (leading axis: draws):
+    ``position`` (n, d), ``logdensity``, ``acceptance_rate``, ``is_divergent``,
+    ``num_integration_steps`` (n,)."""
+
+    position: Array
+    logdensity: Array
+    acceptance_rate: Array
+    is_divergent: Array
+    num_integration_steps: Array
+
+
+def warmup(logdensity: LogDensity, key, position: Float[Array, " d"], num_steps: int, *,
+           initial_step_size: float = 0.5, target_acceptance_rate: float = 0.8,
+           max_num_doublings: int = 8):
+    """Window adaptation (Stan's schedule: step size by dual averaging, diagonal mass
+    matrix) of NUTS from ``position``. Pure; ``num_steps`` static. Returns ``(state,
+    parameters)``: the final NUTS state and ``{"step_size", "inverse_mass_matrix"}``."""
+    adapt = blackjax.window_adaptation(
+        blackjax.nuts, logdensity, initial_step_size=initial_step_size,
+        target_acceptance_rate=target_acceptance_rate,
+        adaptation_info_fn=blackjax.adaptation.base.get_filter_adapt_info_fn(),
+        max_num_doublings=max_num_doublings)
+    (state, parameters), _ = adapt.run(key, position, num_steps=num_steps)
+    return state, {"step_size": parameters["step_size"],
+                   "inverse_mass_matrix": parameters["inverse_mass_matrix"]}
+
+
+def sample_chunk(logdensity: LogDensity, key, state, step_size, inverse_mass_matrix,
+                 num_samples: int, *, max_num_doublings: int = 8):
+    """``num_samples`` NUTS transitions from ``state`` (a ``jax.lax.scan`` of
+    ``nuts.step``). Pure; ``num_samples`` static. Returns ``(final state, Chain)``."""
+    nuts = blackjax.nuts(logdensity, step_size, inverse_mass_matrix,
+                         max_num_doublings=max_num_doublings)
+
+    def one(st, k):
+        st, info = nuts.step(k, st)
+        return st, Chain(st.position, st.logdensity, info.acceptance_rate, info.is_divergent,
+                         info.num_integration_steps)
+
+    return jax.lax.scan(one, state, jax.random.split(key, num_samples))
+
+
+def run_nuts(logdensity: LogDensity, key, position: Float[Array, " d"], *,
+             num_warmup: int = 300, num_samples: int = 500, chunk_size: int = 100,
+             max_num_doublings: int = 8, initial_step_size: float = 0.5,
+             target_acceptance_rate: float = 0.8, progress: bool = True):
+    """Warm-up then ``num_samples`` draws, compiled once (warm-up, one chunk shape and the
+    last partial chunk), with a log line (logger ``jaxcab.fit.sample``, INFO, and a print when
+    ``progress``) per chunk. Returns ``(Chain, parameters, timings)``, ``timings`` a dict of
+    ``warmup_s``, ``sample_s`` (wall seconds, compile included)."""
+    if num_warmup < 1 or num_samples < 2 or chunk_size < 1:
+        raise ValueError(f"need num_warmup >= 1, num_samples >= 2, chunk_size >= 1; got "
+                         f"{num_warmup}, {num_samples}, {chunk_size}")
+    position = jnp.asarray(position, jnp.float64)
+    if not np.isfinite(float(jax.jit(logdensity)(position))):
+        raise ValueError("the log density at the initial position is not finite")
+    k_warm, k_samp = jax.random.split(key)
+    say = _reporter(progress)
+    t0 = time.perf_counter()
+    warm = jax.jit(lambda k, p: warmup(logdensity, k, p, num_warmup,
+                                       initial_step_size=initial_step_size,
+                                       target_acceptance_rate=target_acceptance_rate,
+                                       max_num_doublings=max_num_doublings))
+    state, parameters = jax.block_until_ready(warm(k_warm, position))
+    t_warm = time.perf_counter() - t0
+    say(f"NUTS warm-up: {num_warmup} steps in {t_warm:.1f} s, step size "
+        f"{float(parameters['step_size']):.3g}")
+    chunk = jax.jit(
+        lambda k, s, eps, imm, n: sample_chunk(logdensity, k, s, eps, imm, n,
+                                               max_num_doublings=max_num_doublings),
+        static_argnums=4)
+    t0 = time.perf_counter()
+    parts, done = [], 0
+    for i, k in enumerate(jax.random.split(k_samp, -(-num_samples // chunk_size))):
+        n = min(chunk_size, num_samples - done)
+        state, draws = chunk(k, state, parameters["step_size"],
+                             parameters["inverse_mass_matrix"], n)
+        draws = jax.tree.map(np.asarray, draws)
+        parts.append(draws)
+        done += n
+        say(f"NUTS chunk {i + 1}: {done}/{num_samples} draws, acceptance "
+            f"{draws.acceptance_rate.mean():.2f}, {int(draws.is_divergent.sum())} divergent, "
+            f"{time.perf_counter() - t0:.1f} s")
+    chain = Chain(*(np.concatenate(f) for f in zip(*parts, strict=True)))
+    return chain, parameters, {"warmup_s": t_warm, "sample_s": time.perf_counter() - t0}
+
+
+def _reporter(progress: bool):
+    def say(msg):
+        logger.info(msg)
+        if progress:
+            print(msg, flush=True)
+
+    return say
+
+
+def split_diagnostics(x: Float[np.ndarray, "n ..."]) -> tuple[np.ndarray, np.ndarray]:
+    """``(ESS, split R-hat)`` per column of one chain ``x`` (n, ...): the chain is cut in
+    two halves treated as two chains (blackjax's estimators)."""
+    x = np.asarray(x, dtype=float)
+    half = x.shape[0] // 2
+    two = jnp.stack([x[:half], x[half:2 * half]])
+    return (np.asarray(effective_sample_size(two)),
+            np.asarray(potential_scale_reduction(two)))
+
+
+# -------------------------------------------------------------------------- entry point
+@dataclasses.dataclass(frozen=True, eq=False)
+class Posterior:
+    """NUTS draws of a fit set-up's posterior (one chain).
+
+    ``samples``: constrained parameters by name, each (n, ...); ``u`` (n, d) unconstrained;
+    ``magnifications`` (n, 4) |mu| and ``log_flux_ratios`` (n, 6) ``[F01, ..., F23]`` per
+    draw; ``logdensity`` (n,); ``acceptance_rate`` (mean), ``n_divergent``, ``divergent``
+    (n,), ``num_integration_steps`` (n,); ``step_size``; ``ess_F``, ``rhat_F`` (6,) and
+    ``ess_u``, ``rhat_u`` (d,): split-chain ESS and R-hat (:func:`split_diagnostics`);
+    ``warmup_s``, ``sample_s``.
+    """
+
+    samples: dict[str, np.ndarray]
+    u: np.ndarray
+    magnifications: np.ndarray
+    log_flux_ratios: np.ndarray
+    logdensity: np.ndarray
+    acceptance_rate: float
+    n_divergent: int
+    divergent: np.ndarray
+    num_integration_steps: np.ndarray
+    step_size: float
+    ess_F: np.ndarray
+    rhat_F: np.ndarray
+    ess_u: np.ndarray
+    rhat_u: np.ndarray
+    warmup_s: float
+    sample_s: float
+
+    @property
+    def n_samples(self) -> int:
+        return self.u.shape[0]
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """(6, 6) sample covariance of the log flux ratios (Sigma_MCMC of Appendix C)."""
+        return np.cov(self.log_flux_ratios, rowvar=False)
+
+    @property
+    def std(self) -> np.ndarray:
+        """(6,) standard deviations of the log flux ratios."""
+        return np.std(self.log_flux_ratios, axis=0, ddof=1)
+
+    @property
+    def half_width_50(self) -> np.ndarray:
+        """(6,) half-width of the central 50% credible interval, (q75 - q25) / 2, of each
+        marginal log flux ratio: the paper's macromodel sigma_ij (§4). For a Gaussian it is
+        0.674 sigma (not rescaled: the paper's definition)."""
+        q25, q75 = np.percentile(self.log_flux_ratios, [25.0, 75.0], axis=0)
+        return 0.5 * (q75 - q25)
+
+
+def sample_posterior(model, problem: CutoutProblem, data: CutoutData, params_best, *,
+                     key=None, positions: ImagePositions | None = None,
+                     num_warmup: int = 300, num_samples: int = 500, chunk_size: int = 100,
+                     max_num_doublings: int = 8, prior_width: float = 1.0, u_ref=None,
+                     log_prior: Callable | None = None, whiten=None,
+                     progress: bool = True) -> Posterior:
+    """NUTS on the posterior of ``model`` (a :class:`MacroModel` or :class:`CABModel`) given
+    one data set, started at the best fit ``params_best`` (constrained dict).
+
+    ``positions``: the image-position term (as in the fit); ``prior_width``, ``u_ref``: the
+    weak regulariser (default ``u_ref`` = the best fit; pass the optimiser's to match its
+    loss exactly); ``log_prior``: a function of the constrained parameters. ``whiten``:
+    ``(T, T_inv)`` preconditioner, default from the loss Hessian at the best fit
+    (central differences of the gradient: 2 d gradient calls). See :func:`run_nuts` for
+    the sampler options. Returns a :class:`Posterior`.
+    """
+    key = jax.random.PRNGKey(0) if key is None else key
+    space = model.space
+    u_best = space.to_unconstrained(params_best)
+    u_ref = u_best if u_ref is None else jnp.asarray(u_ref, jnp.float64)
+    if whiten is None:
+        largs = (model, problem, positions, prior_width, u_ref, u_best, data.data,
+                 data.solve_variance, data.fixed_variance, data.noise)
+        _, hess = fd_hessian(largs, u_best)
+        whiten = whitening(hess, prior_width)
+    t_mat = jnp.asarray(whiten[0], jnp.float64)
+    logp_u = log_density(model, problem, data, positions=positions, prior_width=prior_width,
+                         u_ref=u_ref, log_prior=log_prior)
+
+    def logp_z(z):  # log |det T| is a constant: left out
+        return logp_u(u_best + t_mat @ z)
+
+    chain, parameters, times = run_nuts(
+        logp_z, key, jnp.zeros(space.size), num_warmup=num_warmup, num_samples=num_samples,
+        chunk_size=chunk_size, max_num_doublings=max_num_doublings, progress=progress)
+    u = np.asarray(u_best)[None] + chain.position @ np.asarray(t_mat).T
+    params = jax.vmap(space.to_constrained)(jnp.asarray(u))
+    mu = np.asarray(jax.jit(jax.vmap(lambda p: magnifications(model, p)))(params))
+    fr = np.asarray(log_flux_ratios(mu))
+    ess_f, rhat_f = split_diagnostics(fr)
+    ess_u, rhat_u = split_diagnostics(u)
+    return Posterior(
+        samples={k: np.asarray(v) for k, v in params.items()}, u=u, magnifications=mu,
+        log_flux_ratios=fr, logdensity=chain.logdensity,
+        acceptance_rate=float(np.mean(chain.acceptance_rate)),
+        n_divergent=int(np.sum(chain.is_divergent)), divergent=chain.is_divergent,
+        num_integration_steps=chain.num_integration_steps,
+        step_size=float(parameters["step_size"]), ess_F=ess_f, rhat_F=rhat_f, ess_u=ess_u,
+        rhat_u=rhat_u, warmup_s=times["warmup_s"], sample_s=times["sample_s"],
+    )
+
+
+# ------------------------------------------------------------------ uncertainty budgets
+#: the paper's baseline systematic budget (Table tab:sys_uncert, 2" cutouts, 80 mas PSF,
+#: 50 mas pixels): sigma_s = 0.030 and PCC = c² / sigma_s² = 0.24. Re-estimate both with
+#: high-SNR mocks of your own set-up (:func:`jaxcab.stats.systematic_covariance`).
+DEFAULT_SIGMA_S = 0.030
+DEFAULT_PCC = 0.24
+
+
+def macro_uncertainty(posterior: Posterior) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(covariance, sigma, std)`` of a macromodel's flux ratios: the (6, 6) covariance of
+    the posterior draws, ``sigma`` the half-width of the central 50% credible interval (the
+    paper's macromodel sigma_ij, §4: not rescaled to a Gaussian sigma) and the std."""
+    return posterior.covariance, posterior.half_width_50, posterior.std
+
+
+@dataclasses.dataclass(frozen=True)
+class CABUncertainty:
+    """The CAB budget (Appendix C): ``sigma_stat`` = Sigma_stat (6, 6), ``stat_kind``
+    ("mcmc": Sigma_MCMC / N_s, or "empirical": the covariance of the realisations),
+    ``sigma_sys`` = Sigma_sys (6, 6) from ``(sigma_s, c)``, ``covariance`` their sum,
+    ``sigma`` (6,) ``sqrt(diag(covariance))``."""
+
+    covariance: np.ndarray
+    sigma: np.ndarray
+    sigma_stat: np.ndarray
+    sigma_sys: np.ndarray
+    stat_kind: str
+    sigma_s: float
+    c: float
+
+
+def cab_uncertainty(per_realization: Float[np.ndarray, "n_s 6"],
+                    mcmc_covariance: Float[np.ndarray, "6 6"], *,
+                    sigma_s: float = DEFAULT_SIGMA_S, c: float | None = None,
+                    max_ratio: float = 3.0) -> CABUncertainty:
+    """Sigma_stat + Sigma_sys of the CAB estimator (Appendix C). ``per_realization``: the
+    converged realisations' log flux ratios; ``mcmc_covariance``: Sigma_MCMC of one
+    realisation's posterior; Sigma_stat by :func:`jaxcab.stats.statistical_covariance`
+    (Sigma_MCMC / N_s, or the empirical fallback), for N_s = 1 Sigma_MCMC itself.
+    ``c`` defaults to ``sqrt(DEFAULT_PCC) sigma_s``."""
+    from jaxcab.stats import statistical_covariance, systematic_covariance_matrix
+
+    if not sigma_s >= 0:
+        raise ValueError(f"sigma_s must be >= 0, got {sigma_s!r}")
+    c = float(np.sqrt(DEFAULT_PCC) * sigma_s) if c is None else float(c)
+    per = np.asarray(per_realization, dtype=float)
+    mcmc = np.asarray(mcmc_covariance, dtype=float)
+    if per.ndim == 2 and per.shape[0] == 1 and per.shape[1] == 6 and mcmc.shape == (6, 6):
+        stat, kind = mcmc, "mcmc"
+    else:
+        stat, kind = statistical_covariance(per, mcmc, max_ratio=max_ratio)
+    sys = systematic_covariance_matrix(sigma_s, c)
+    cov = stat + sys
+    return CABUncertainty(cov, np.sqrt(np.diag(cov)), stat, sys, kind, float(sigma_s), c)
