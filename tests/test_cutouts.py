@@ -97,14 +97,31 @@ def test_random_configurations_are_disjoint(rng, kind):
     sizes = []
     for _ in range(12):
         x, y = random_quad(rng, kind)
+        uniform = make_cutouts(FRAME, x, y, size=40, grow=False)
+        check_placement(FRAME, uniform, x, y)
+        validate_cutouts(FRAME, uniform, x, y)
+        assert len({c.shape for c in uniform}) == 1
+        sizes.append(uniform[0].ny)
+        # grown back (default): still disjoint and valid, never smaller than the uniform size
         cutouts = make_cutouts(FRAME, x, y, size=40)
         check_placement(FRAME, cutouts, x, y)
         validate_cutouts(FRAME, cutouts, x, y)
-        assert len({c.shape for c in cutouts}) == 1
-        sizes.append(cutouts[0].ny)
+        assert all(uniform[0].ny <= c.ny <= 40 for c in cutouts)
         assert make_cutouts(FRAME, x, y, size=40) == cutouts  # deterministic
     if kind != "cross":
         assert min(sizes) < 40  # close images force shrinking
+
+
+def test_only_overlapping_cutouts_shrink():
+    """A close pair shrinks; the two isolated images keep the full size (paper §3.1.3)."""
+    d = FRAME.pixel_scale
+    x = np.array([-6 * d, 6 * d, 0.0, 0.0])
+    y = np.array([0.0, 0.0, 2.5, -2.5])
+    cutouts = make_cutouts(FRAME, x, y, size=40)
+    check_placement(FRAME, cutouts, x, y)
+    assert cutouts[0].ny < 40 and cutouts[1].ny < 40
+    assert cutouts[2].ny == 40 and cutouts[3].ny == 40
+    assert all(c.ny == cutouts[0].ny for c in make_cutouts(FRAME, x, y, size=40, grow=False))
 
 
 def test_close_pair_moves_before_shrinking():
@@ -186,7 +203,7 @@ def test_stacked_coordinates_vmapped_model_equals_full_frame(rng):
     s, m = 2, 8
     xq = rng.uniform(-1.2, 1.2, 4)
     yq = rng.uniform(-1.2, 1.2, 4)
-    cutouts = make_cutouts(frame, xq, yq, size=16, min_size=6)
+    cutouts = make_cutouts(frame, xq, yq, size=16, min_size=6, grow=False)
     h = cutouts[0].ny
 
     def sb(x, y):

@@ -190,6 +190,28 @@ def _solve_axis(start, bounds, edges, size):
     return [(u + d) // 2 for u, d in zip(up, down, strict=True)]
 
 
+def _grow(frame, cutouts, qi, qj, size, L, step, max_offset) -> None:
+    """Step 5 of :func:`make_cutouts`, in place."""
+    for k in range(len(cutouts)):
+        others = [c for m, c in enumerate(cutouts) if m != k]
+        for Lk in range(size, L, -step):
+            b_r = _bounds(qi[k], frame.ny, Lk, max_offset * Lk)
+            b_c = _bounds(qj[k], frame.nx, Lk, max_offset * Lk)
+            if b_r is None or b_c is None:
+                continue
+            pref_r, pref_c = qi[k] - Lk // 2, qj[k] - Lk // 2
+            fits = [
+                (abs(r - pref_r) + abs(c - pref_c), r, c)
+                for r in range(b_r[0], b_r[1] + 1)
+                for c in range(b_c[0], b_c[1] + 1)
+                if not any(Cutout(r, c, Lk).overlaps(o) for o in others)
+            ]
+            if fits:
+                _, r, c = min(fits)
+                cutouts[k] = Cutout(r, c, Lk)
+                break
+
+
 def make_cutouts(
     frame: PixelGrid,
     x_images: ArrayLike,
@@ -199,6 +221,7 @@ def make_cutouts(
     *,
     shrink_step: int = 2,
     max_offset: float = 0.25,
+    grow: bool = True,
 ) -> tuple[Cutout, ...]:
     """Square, pairwise disjoint cutouts, one per quasar image (in the order of the images).
 
@@ -223,7 +246,13 @@ def make_cutouts(
        ``min_size``, ``ValueError``.
 
     So cutouts shrink only when no move within ``max_offset`` separates them. All loops are
-    finite. All cutouts of the result have the same size ``L`` (one blur operator serves all).
+    finite.
+
+    5. ``grow=True`` (default): the paper shrinks only the cutouts that overlap, so each
+       cutout in turn (in image order) is then grown back, ``size, size - shrink_step, ...``
+       down to ``L``, to the largest square that still contains its quasar within
+       ``max_offset`` of its centre, stays on the frame and overlaps no other cutout (start
+       nearest the centred one). With ``grow=False`` all cutouts have the same size ``L``.
     """
     for name, v in (("size", size), ("min_size", min_size), ("shrink_step", shrink_step)):
         if not _is_int(v) or v < 1:
@@ -274,7 +303,10 @@ def make_cutouts(
                 if best is None or cost < best[0]:
                     best = (cost, pos_r, pos_c)
         if best is not None:
-            return tuple(Cutout(best[1][k], best[2][k], L) for k in range(n))
+            cutouts = [Cutout(best[1][k], best[2][k], L) for k in range(n)]
+            if grow:
+                _grow(frame, cutouts, qi, qj, size, L, shrink_step, max_offset)
+            return tuple(cutouts)
     raise ValueError(
         f"could not place {n} disjoint cutouts of size >= min_size={min_size} around the quasar "
         f"images (pixels {list(zip(qi, qj, strict=True))}); lower min_size, raise max_offset, "
