@@ -10,7 +10,6 @@ the peak (asserted 1e-3).
 
 import jax
 import jax.numpy as jnp
-import lenstronomy.Util.param_util as param_util
 import lenstronomy.Util.simulation_util as sim_util
 import numpy as np
 import pytest
@@ -27,6 +26,7 @@ from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
 from jaxcab.imaging.psf import GaussianPSF
 from jaxcab.imaging.simulate import render_arc, simulate_image
+from jaxcab.io.lenstronomy import lens_to_lenstronomy, light_to_lenstronomy
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
@@ -51,43 +51,12 @@ def models():
 
 
 def _lenstronomy_image(lens, source, ps, s, with_ps):
-    epl, shear = lens[0], lens[1]
-    e1, e2 = param_util.phi_q2_ellipticity(float(epl.phi), float(epl.q))
-    kw_lens = [
-        dict(
-            theta_E=float(epl.theta_E),
-            gamma=float(epl.t) + 1,
-            e1=e1,
-            e2=e2,
-            center_x=0.0,
-            center_y=0.0,
-        ),
-        dict(gamma1=float(shear.gamma1), gamma2=float(shear.gamma2)),
-    ]
-    sersic, shp = source[0], source[1]
-    e1, e2 = param_util.phi_q2_ellipticity(float(sersic.phi), float(sersic.q))
-    kw_src = [
-        dict(
-            amp=float(sersic.amp),
-            R_sersic=float(sersic.R_sersic),
-            n_sersic=float(sersic.n_sersic),
-            e1=e1,
-            e2=e2,
-            center_x=float(sersic.center_x),
-            center_y=float(sersic.center_y),
-        ),
-        dict(
-            n_max=shp.n_max,
-            beta=float(shp.beta),
-            center_x=float(shp.center_x),
-            center_y=float(shp.center_y),
-            amp=np.asarray(shp.coefficients),
-        ),
-    ]
-    lens_model = LensModel(["EPL", "SHEAR"])
+    lens_names, kw_lens = lens_to_lenstronomy(lens)
+    src_names, kw_src = light_to_lenstronomy(source)
+    lens_model = LensModel(lens_names)
     kw = dict(
         lens_model_class=lens_model,
-        source_model_class=LightModel(["SERSIC_ELLIPSE", "SHAPELETS"]),
+        source_model_class=LightModel(src_names),
         kwargs_numerics=dict(supersampling_factor=s, point_source_supersampling_factor=11),
     )
     kw_ps = None
