@@ -331,3 +331,43 @@ def test_good_input_builds():
     p = EllipticalMultipole(**GOOD, center_x=0.1, center_y=-0.2)
     assert p.m == 4 and float(p.q) == 0.7
     assert EllipticalMultipole(**{**GOOD, "m": np.int64(3), "q": 1.0}).m == 3
+
+
+@pytest.mark.parametrize("m", MS)
+@pytest.mark.parametrize("q", [0.3, 1.0])
+def test_closed_form_jvp_equals_autodiff(rng, m, q):
+    """The custom JVP (closed-form Hessian in x, y; autodiff in the parameters) against plain
+    autodiff of the deflection, forward and reverse, one order up (the derivative of the
+    Hessian used by curved_arc_quantities), and at / inside the ln r floor of the centre."""
+    p = _random_profile(rng, m, q=q, phi=rng.uniform(-np.pi, np.pi))
+    x, y = _points(rng, p, n=12)
+    cx, cy = float(p.center_x), float(p.center_y)
+    x = np.concatenate([x, [cx, cx + 3e-7]])
+    y = np.concatenate([y, [cy, cy - 2e-7]])
+
+    def jac(fn, xx, yy):
+        return jax.vmap(jax.jacfwd(lambda v: jnp.stack(fn(v[0], v[1]))))(
+            jnp.stack([xx, yy], axis=-1))
+
+    ours, ref = np.array(jac(p.deflection, x, y)), np.array(jac(p._deflection, x, y))
+    scale = np.abs(ref).max(axis=(1, 2), keepdims=True)
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-13 * scale.max())
+    np.testing.assert_allclose(ours[:-2], ref[:-2], rtol=0, atol=1e-13)
+    rev = jax.vmap(jax.jacrev(lambda v: jnp.stack(p.deflection(v[0], v[1]))))(
+        jnp.stack([x, y], axis=-1))
+    np.testing.assert_allclose(np.array(rev), ours, rtol=0, atol=1e-14 * scale.max())
+    # one order up, at one point
+    x0, y0 = float(x[3]), float(y[3])
+    t3 = jax.jacfwd(lambda v: jnp.stack(hessian(p, v[0], v[1])))(jnp.array([x0, y0]))
+    t3_ref = jax.jacfwd(jax.jacfwd(lambda v: jnp.stack(p._deflection(v[0], v[1]))))(
+        jnp.array([x0, y0]))
+    np.testing.assert_allclose(np.array(t3).ravel(), np.array(t3_ref).ravel(), atol=1e-12)
+    # parameters: reverse-mode gradient of a projection, unchanged
+    w = jnp.asarray(rng.normal(size=(2, x.size)))
+
+    def proj(fn_name):
+        return jax.grad(lambda lens: jnp.sum(w * jnp.stack(getattr(lens, fn_name)(x, y))))(p)
+
+    for a, b in zip(jax.tree.leaves(proj("deflection")), jax.tree.leaves(proj("_deflection")),
+                    strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)

@@ -188,3 +188,60 @@ def test_equals_epl_isothermal(rng):
 def test_bad_input(kwargs):
     with pytest.raises(ValueError, match="SIE"):
         SIE(**kwargs)
+
+
+# ------------------------------------------- closed-form JVP of the kernel (custom_jvp)
+def _mp_kernel(x1, x2, q2, k):
+    """b = 1 kernel in mpmath: atan(sqrt(s) z) / sqrt(s), s = +-(1 - q²), its atanh form."""
+    import mpmath as mp
+
+    psi = mp.sqrt(q2 * x1**2 + x2**2)
+    s = (1 - q2) if k == 0 else (q2 - 1)
+    z = (x1 if k == 0 else x2) / psi
+    if s == 0:
+        return z
+    if s > 0:
+        return mp.atan(mp.sqrt(s) * z) / mp.sqrt(s)
+    return mp.atanh(mp.sqrt(-s) * z) / mp.sqrt(-s)
+
+
+# q² on both sides of the value (1e-3) and derivative (0.05) series switches, and far away
+@pytest.mark.parametrize("q2", [0.04, 0.9499, 0.9501, 1 - 1.0001e-3, 1 - 0.9999e-3, 1.0,
+                                1.0501, 3.0])
+def test_kernel_derivatives_vs_mpmath(rng, q2):
+    import mpmath as mp
+
+    mp.mp.dps = 40
+    x1, x2 = rng.uniform(-2, 2, 2)
+    b = 1.3
+
+    def f(v):
+        return jnp.stack(sie_deflection_rotated(v[0], v[1], b, v[2]))
+
+    v = jnp.array([x1, x2, q2])
+    jac_f, jac_r = np.array(jax.jacfwd(f)(v)), np.array(jax.jacrev(f)(v))
+    np.testing.assert_array_equal(jac_f, jac_r)
+    hess = np.array(jax.jacfwd(jax.jacrev(f))(v))
+    for k in (0, 1):
+        def g(a, c, q, k=k):
+            return b * _mp_kernel(a, c, q, k)
+
+        point = (mp.mpf(x1), mp.mpf(x2), mp.mpf(q2))
+        for i in range(3):
+            order = tuple(int(j == i) for j in range(3))
+            ref = float(mp.diff(g, point, order))
+            assert abs(jac_f[k, i] - ref) <= 1e-12 * max(1.0, abs(ref)), (k, i)
+            for j in range(3):
+                order2 = tuple(int(m == i) + int(m == j) for m in range(3))
+                ref2 = float(mp.diff(g, point, order2))
+                assert abs(hess[k, i, j] - ref2) <= 1e-9 * max(1.0, abs(ref2)), (k, i, j)
+    # derivative in b: the kernel itself
+    db = jax.jacfwd(lambda bb: jnp.stack(sie_deflection_rotated(x1, x2, bb, q2)))(b)
+    np.testing.assert_allclose(np.array(db) * b, np.array(f(v)), rtol=1e-15)
+
+
+def test_kernel_derivatives_at_centre_are_zero():
+    jac = jax.jacfwd(lambda v: jnp.stack(sie_deflection_rotated(v[0], v[1], v[2], v[3])))(
+        jnp.array([0.0, 0.0, 1.2, 0.6])
+    )
+    np.testing.assert_array_equal(np.array(jac), 0.0)

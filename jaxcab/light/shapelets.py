@@ -40,17 +40,21 @@ def shapelet_orders(n_max: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(n1, dtype=int), np.asarray(n2, dtype=int)
 
 
-def hermite_functions(
-    u: Float[ArrayLike, "*shape"], n_max: int
-) -> Float[Array, " n_orders *shape"]:
-    """phi_0 ... phi_n_max at dimensionless u (orthonormal on the real line), stacked on axis 0."""
-    u = jnp.asarray(u, dtype=jnp.float64)
+def _hermite_list(u: Array, n_max: int) -> list[Array]:
+    """phi_0 ... phi_n_max at u (float64 array) as a list (see :func:`hermite_functions`)."""
     phi = [jnp.pi**-0.25 * jnp.exp(-0.5 * u**2)]
     if n_max >= 1:
         phi.append(np.sqrt(2.0) * u * phi[0])
     for n in range(1, n_max):
         phi.append(np.sqrt(2.0 / (n + 1)) * u * phi[n] - np.sqrt(n / (n + 1)) * phi[n - 1])
-    return jnp.stack(phi)
+    return phi
+
+
+def hermite_functions(
+    u: Float[ArrayLike, "*shape"], n_max: int
+) -> Float[Array, " n_orders *shape"]:
+    """phi_0 ... phi_n_max at dimensionless u (orthonormal on the real line), stacked on axis 0."""
+    return jnp.stack(_hermite_list(jnp.asarray(u, dtype=jnp.float64), n_max))
 
 
 def _optional_float(value):
@@ -104,9 +108,14 @@ class Shapelets(LightProfile):
         return phi_x, phi_y
 
     def basis(self, x, y):
-        phi_x, phi_y = self._hermite_xy(x, y)
+        x, y = _broadcast(x, y)
+        phi_x = _hermite_list((x - self.center_x) / self.beta, self.n_max)
+        phi_y = _hermite_list((y - self.center_y) / self.beta, self.n_max)
+        # products of the listed functions, not a gather from stacked ones: XLA on CPU fused
+        # that gather (and its scatter in reverse mode) badly, 41 ms instead of 6 ms forward
+        # and 76 ms instead of 16 ms value+grad on 4 x 168² points at n_max = 5
         n1, n2 = shapelet_orders(self.n_max)
-        return phi_x[n1] * phi_y[n2]
+        return jnp.stack([phi_x[i] * phi_y[j] for i, j in zip(n1, n2, strict=True)])
 
     def surface_brightness(self, x, y):
         if self.coefficients is None:

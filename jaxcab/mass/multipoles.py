@@ -31,8 +31,10 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab._checks import as_float, check_range
@@ -210,11 +212,53 @@ class EllipticalMultipole(LensProfile):
         return alpha + a0 + cdip * (ln_r + 1j * dvt), cdip
 
     def deflection(self, x: Coord, y: Coord) -> tuple[Field, Field]:
-        """Deflection (alpha_x, alpha_y) in arcsec at points (x, y) in arcsec."""
+        """Deflection (alpha_x, alpha_y) in arcsec at points (x, y) in arcsec.
+
+        Differentiated in (x, y) by the closed-form Hessian (:func:`_deflection_jvp`), in
+        the parameters by autodiff of the deflection.
+        """
+        x, y = _broadcast(x, y)
+        return _deflection(self, x, y)
+
+    def _deflection(self, x, y):
         _, _, x1s, x2s, r2 = self._frame(x, y)
         alpha, _ = self._unit_deflection(x1s, x2s, r2)
         alpha = self.a_m * self.theta_E * jnp.exp(1j * self.phi) * alpha
         return jnp.real(alpha), jnp.imag(alpha)
+
+    def _position_jvp(self, x, y, dx, dy):
+        """d alpha along (dx, dy), from kappa and the dipole coefficient only (no S_k).
+
+        kappa = K(t)/r is homogeneous of degree -1, so in the rotated frame (polar angle t,
+        per unit a_m theta_E) d_r alpha = rho C / r (rho = 1 outside the ln r floor, 0
+        inside) and d_t alpha / (i r) = 2 e^{it} kappa - C / r. Hence
+        d alpha / dz = kappa + (rho - 1) C e^{-it} / (2r) and
+        d alpha / dz-bar = (1 + rho) C e^{it} / (2r) - e^{2it} kappa (the shear, outside the
+        floor); the full d alpha = a_m theta_E [d alpha/dz dz + e^{2i phi} d alpha/dz-bar dz*].
+        """
+        x1, x2, x1s, x2s, r2 = self._frame(x, y)
+        q, m = self.q, self.m
+        ok = r2 > 0.0
+        r = jnp.sqrt(jnp.where(ok, r2, 1.0))
+        d = jnp.sqrt(q * q * x1s * x1s + x2s * x2s)
+        zeta = (q * x1s + 1j * x2s) / d
+        kappa = 0.5 * jnp.sqrt(q) * jnp.real(zeta**m * jnp.exp(-1j * m * self.phi_m)) / d
+        eit = (x1s + 1j * x2s) / r
+        if m == 4:
+            d_z = kappa + 0j
+            d_zbar = -(eit**2) * kappa
+        else:
+            eps = (1.0 - q) / (1.0 + q)
+            c = jnp.sqrt(q) / (1.0 + q) * jnp.exp(1j * m * self.phi_m) * (
+                1.0 if m == 1 else -eps)
+            rho = (r2 > _R_FLOOR**2).astype(r.dtype)
+            d_z = kappa + (rho - 1.0) * c * jnp.conj(eit) / (2.0 * r)
+            d_zbar = (1.0 + rho) * c * eit / (2.0 * r) - eit**2 * kappa
+        dz = dx + 1j * dy
+        d_alpha = self.a_m * self.theta_E * (
+            d_z * dz + jnp.exp(2j * self.phi) * d_zbar * jnp.conj(dz))
+        d_alpha = jnp.where(ok, d_alpha, 0.0)  # the centre: x1s, x2s are constants there
+        return jnp.real(d_alpha), jnp.imag(d_alpha)
 
     def potential(self, x: Coord, y: Coord) -> Field:
         """Lensing potential (arcsec²), psi = x . alpha - C . x (0 at the centre)."""
@@ -234,3 +278,38 @@ class EllipticalMultipole(LensProfile):
         r_floor = jnp.sqrt(jnp.maximum(r2, _R_FLOOR**2))
         big_r = d / jnp.sqrt(q) * (r_floor / r)
         return 0.5 * self.a_m * self.theta_E * cos_m / big_r
+
+
+def _is_zero(t) -> bool:
+    return isinstance(t, SymbolicZero)
+
+
+@jax.custom_jvp
+def _deflection(lens: EllipticalMultipole, x: Array, y: Array) -> tuple[Array, Array]:
+    return lens._deflection(x, y)
+
+
+def _deflection_jvp(primals, tangents):
+    """JVP of the deflection: the position part in closed form (the Hessian of a convergence
+    ~ K(t)/r needs no S_k: the branches of the closed form and series are not differentiated,
+    which made the autodiff Hessian slow), the parameter part (only when the parameters carry
+    tangents) by forward-mode autodiff of the deflection."""
+    lens, x, y = primals
+    d_lens, dx, dy = tangents
+    ax, ay = lens._deflection(x, y)
+    tx, ty = jnp.zeros_like(ax), jnp.zeros_like(ay)
+    if not (_is_zero(dx) and _is_zero(dy)):
+        dx = jnp.zeros_like(x) if _is_zero(dx) else dx
+        dy = jnp.zeros_like(y) if _is_zero(dy) else dy
+        px, py = lens._position_jvp(x, y, dx, dy)
+        tx, ty = tx + px, ty + py
+    leaves = jax.tree.leaves(d_lens, is_leaf=_is_zero)
+    if not all(_is_zero(t) for t in leaves):
+        d_lens = jax.tree.map(lambda t: t.instantiate() if _is_zero(t) else t, d_lens,
+                              is_leaf=_is_zero)
+        _, (px, py) = jax.jvp(lambda lens_: lens_._deflection(x, y), (lens,), (d_lens,))
+        tx, ty = tx + px, ty + py
+    return (ax, ay), (tx, ty)
+
+
+_deflection.defjvp(_deflection_jvp, symbolic_zeros=True)

@@ -20,6 +20,7 @@ public :class:`SIE` restricts q to (0, 1]; the curved-arc model uses q > 1 inter
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -29,6 +30,8 @@ from jaxcab.mass.base import LensProfile, _broadcast
 # |s| below which atan(sqrt(s) z)/sqrt(s) is replaced by its series: at |s z²| <= 1e-3 six
 # terms are exact to ~1e-19 and the closed form would lose ~3 digits in d/ds by cancellation.
 _S_SERIES = 1e-3
+# the same switch for d/ds of that function (see _dh_ds)
+_S_SERIES_DS = 0.05
 
 Coord = Float[ArrayLike, "*shape"]
 Field = Float[Array, "*shape"]
@@ -52,12 +55,41 @@ def _h(s: Array, z: Array) -> Array:
     return jnp.where(pos, f_pos, jnp.where(neg, f_neg, series))
 
 
+def _dh_ds(s: Array, z: Array) -> Array:
+    """d/ds of :func:`_h`: ``(z / (1 + s z²) - h) / (2 s)``, its series for |s| <= 0.05.
+
+    With ``u = -s z²`` (|u| <= 0.053 for the SIE, where z² <= 1 / q²): ``-z³ sum_j (j + 1)
+    u^j / (2j + 3)``, 14 terms (exact to ~1e-19). The closed form cancels by ~|s z²|, which
+    second derivatives (curved_arc_quantities) square: hence a wider series range than _h's.
+    """
+    far = jnp.abs(s) > _S_SERIES_DS
+    s_far = jnp.where(far, s, 1.0)
+    closed = (z / (1.0 + s_far * z**2) - _h(s_far, z)) / (2.0 * s_far)
+    u = -jnp.where(far, 0.0, s) * z**2
+    coef = [(j + 1) / (2 * j + 3) for j in range(14)]
+    poly = coef[-1]
+    for c in coef[-2::-1]:
+        poly = c + u * poly
+    return jnp.where(far, closed, -(z**3) * poly)
+
+
 def sie_deflection_rotated(x1: Array, x2: Array, b: Array, q2: Array) -> tuple[Array, Array]:
     """SIE deflection in its own frame, kappa = b / (2 sqrt(q² x1² + x2²)), for any q² > 0.
 
     ``b`` may have either sign (the deflection is linear in it). At the centre the deflection
     is set to 0 (its limit depends on the direction); values and gradients stay finite.
+
+    Differentiated by a closed-form JVP (the SIE Hessian ``d alpha_i / d x_j = b (r² delta_ij
+    - x_i x_j)~ / (psi r²)`` and the derivatives in ``b`` and ``q²``), not by autodiff through
+    the three branches of ``_h``: it makes the reverse-mode gradient of a CAB ray shooting
+    several times cheaper. Higher derivatives differentiate that rule (still exact).
     """
+    x1, x2, b, q2 = (jnp.asarray(v, dtype=jnp.float64) for v in (x1, x2, b, q2))
+    return _sie_rotated(x1, x2, b, q2)
+
+
+@jax.custom_jvp
+def _sie_rotated(x1, x2, b, q2):
     psi2 = q2 * x1**2 + x2**2
     ok = psi2 > 0.0
     psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
@@ -65,6 +97,30 @@ def sie_deflection_rotated(x1: Array, x2: Array, b: Array, q2: Array) -> tuple[A
     z2 = jnp.where(ok, x2 / psi, 0.0)
     s = 1.0 - q2
     return b * _h(s, z1), b * _h(-s, z2)
+
+
+@_sie_rotated.defjvp
+def _sie_deflection_rotated_jvp(primals, tangents):
+    x1, x2, b, q2 = primals
+    dx1, dx2, db, dq2 = tangents
+    psi2 = q2 * x1**2 + x2**2
+    ok = psi2 > 0.0
+    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
+    z1 = jnp.where(ok, x1 / psi, 0.0)
+    z2 = jnp.where(ok, x2 / psi, 0.0)
+    s = 1.0 - q2
+    h1, h2 = _h(s, z1), _h(-s, z2)
+    # 1 + s z1² = r² / psi² and 1 - s z2² = q² r² / psi²; at the centre everything is 0
+    inv = jnp.where(ok, 1.0 / (psi * jnp.where(ok, x1**2 + x2**2, 1.0)), 0.0)
+    a11 = b * x2**2 * inv
+    a12 = -b * x1 * x2 * inv
+    a22 = b * x1**2 * inv
+    half = 0.5 * x1**2 * inv
+    a1q = b * (-_dh_ds(s, z1) - x1 * half)
+    a2q = b * (_dh_ds(-s, z2) - x2 * half / q2)
+    t1 = a11 * dx1 + a12 * dx2 + h1 * db + a1q * dq2
+    t2 = a12 * dx1 + a22 * dx2 + h2 * db + a2q * dq2
+    return (b * h1, b * h2), (t1, t2)
 
 
 def _rotate(dx, dy, phi):
