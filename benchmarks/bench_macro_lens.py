@@ -55,13 +55,16 @@ def deflection_and_hessian(lens, x, y):
 
 
 def timed(fn, repeat):
-    times = []
+    """(median wall s, median process-CPU s, last output): on a shared machine the CPU time
+    of this process is the steadier number."""
+    times, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
+        cpus.append(time.process_time() - c0)
+    return float(np.median(times)), float(np.median(cpus)), out
 
 
 def main():
@@ -78,21 +81,23 @@ def main():
     t0 = time.perf_counter()
     jax.block_until_ready(deflection_and_hessian(lens, xj, yj))
     t_compile = time.perf_counter() - t0
-    t_jax, ((ax, ay), hj) = timed(lambda: deflection_and_hessian(lens, xj, yj), args.repeat)
+    t_jax, c_jax, ((ax, ay), hj) = timed(lambda: deflection_and_hessian(lens, xj, yj), args.repeat)
 
     model, kwargs = lenstronomy_model()
 
     def lt():
         return model.alpha(x, y, kwargs), model.hessian(x, y, kwargs)
 
-    t_lt, ((lax_, lay), hl) = timed(lt, args.repeat)
+    t_lt, c_lt, ((lax_, lay), hl) = timed(lt, args.repeat)
     err_a = np.max(np.abs(np.asarray(ax) - lax_)) / np.max(np.abs(lax_))
     err_h = max(np.max(np.abs(np.asarray(a) - b)) for a, b in zip(hj, hl, strict=True))
     print(f"EPL + shear + multipoles (m=1,3,4), deflection + Hessian on {args.n:,} points, "
           f"{os.cpu_count()} CPU cores, device {jax.devices()[0].platform}")
-    print(f"  jaxcab      : {t_jax:8.3f} s   (first call incl. compile {t_compile:.2f} s)")
-    print(f"  lenstronomy : {t_lt:8.3f} s")
-    print(f"  ratio lenstronomy / jaxcab = {t_lt / t_jax:.2f}x")
+    print(f"  jaxcab      : {t_jax:8.3f} s wall, {c_jax:8.3f} s CPU   (first call incl. compile "
+          f"{t_compile:.2f} s)")
+    print(f"  lenstronomy : {t_lt:8.3f} s wall, {c_lt:8.3f} s CPU")
+    print(f"  ratio lenstronomy / jaxcab = {t_lt / t_jax:.2f}x wall, {c_lt / c_jax:.2f}x CPU "
+          f"(load average {os.getloadavg()[0]:.1f})")
     print(f"  agreement: max |d alpha| / max|alpha| = {err_a:.1e}, max |d H| = {err_h:.1e}")
 
 
