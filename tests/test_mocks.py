@@ -69,6 +69,20 @@ def test_subhalo_changes_only_its_image(subhalo):
     assert not np.allclose(t.observed_log_flux_ratios, t.log_flux_ratios)
 
 
+def test_save_load_pixel_psf(tmp_path, subhalo):
+    import dataclasses
+
+    from jaxcab.imaging.pixel_psf import PixelPSF
+
+    k = np.outer([1.0, 3.0, 5.0, 3.0, 1.0], [1.0, 2.0, 4.0, 2.0, 1.0])
+    k[0, 1] += 0.5  # not symmetric: a transposed or flipped kernel would not compare equal
+    m = dataclasses.replace(subhalo, psf=PixelPSF(k, supersampling_factor=1))
+    back = Mock.load(m.save(tmp_path / "pix.npz"))
+    assert isinstance(back.psf, PixelPSF) and back.psf.supersampling_factor == 1
+    np.testing.assert_allclose(np.asarray(back.psf.kernel), np.asarray(m.psf.kernel),
+                               rtol=1e-15, atol=0)
+
+
 def test_save_load_roundtrip(tmp_path, subhalo):
     path = subhalo.save(tmp_path / "m.npz")
     back = Mock.load(path)

@@ -26,10 +26,20 @@ Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms
   initial value kept, log |.| fitted), ``phi_tan`` (rad), ``dtan_lambda_tan`` (1/arcsec);
 - source: ``source_center`` (x, y), ``R_sersic`` (arcsec, log), ``n_sersic`` (in (0.5, 8)),
   ``e_source`` (e1, e2), ``beta_shapelets`` (arcsec, log);
-- quasar images: ``ps_x``, ``ps_y`` (arcsec, arrays of 4; amplitudes are solved linearly).
+- quasar images: ``ps_x``, ``ps_y`` (arcsec, arrays of 4; amplitudes are solved linearly);
+- lens light (both set-ups, only with ``n_lens_light = L > 0``; default 0, none): ``L``
+  elliptical Sérsic components of the deflector, unlensed, sharing ``lens_light_center``
+  (x, y; free, not tied to the mass centre), with ``lens_light_R_sersic`` (L,) (arcsec, log),
+  ``lens_light_n_sersic`` (L,) (in (0.5, 8)), ``lens_light_e`` (L, 2) (e1, e2); their
+  amplitudes are solved linearly with the source's and the quasars'
+  (:class:`~jaxcab.likelihood.lens_light.SourceAndLensLight`). In the CAB set-up one global
+  lens-light model serves all cutouts (each evaluates it in its own sky coordinates). Add
+  it to a set-up and its parameters with :func:`with_lens_light`.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -52,6 +62,7 @@ from jaxcab.lensing import curved_arc_quantities, ray_shoot
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
+from jaxcab.likelihood.lens_light import SourceAndLensLight
 from jaxcab.likelihood.problem import PerCutout
 from jaxcab.mass.curved_arc import CurvedArcSIE
 from jaxcab.mass.epl import EPL
@@ -76,6 +87,83 @@ def _source_transforms(n_images: int):
     shapes = {"source_center": (2,), "R_sersic": (), "n_sersic": (), "e_source": (2,),
               "beta_shapelets": (), "ps_x": (n_images,), "ps_y": (n_images,)}
     return tr, shapes
+
+
+def _lens_light_transforms(n: int):
+    if n == 0:
+        return {}, {}
+    tr = {"lens_light_center": Identity(), "lens_light_R_sersic": Positive(),
+          "lens_light_n_sersic": Interval(*N_SERSIC_RANGE), "lens_light_e": Ellipticity()}
+    shapes = {"lens_light_center": (2,), "lens_light_R_sersic": (n,),
+              "lens_light_n_sersic": (n,), "lens_light_e": (n, 2)}
+    return tr, shapes
+
+
+def _check_n_lens_light(owner: str, n) -> None:
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+        raise ValueError(f"{owner}.n_lens_light must be an integer >= 0, got {n!r}")
+
+
+def build_lens_light(params: Params, n: int):
+    """The ``n`` lens-light Sérsic components (unit amplitudes: solved linearly)."""
+    cx, cy = params["lens_light_center"][0], params["lens_light_center"][1]
+    q, phi = q_phi_from_ellipticity(params["lens_light_e"])
+    light = None
+    for i in range(n):
+        c = Sersic(1.0, params["lens_light_R_sersic"][i], params["lens_light_n_sersic"][i],
+                   q[i], phi[i], cx, cy)
+        light = c if light is None else light + c
+    return light
+
+
+def build_light(params: Params, n_max: int, n_lens_light: int):
+    """The likelihood's ``source_light``: the source, with the lens light if any."""
+    source = build_source(params, n_max)
+    if n_lens_light == 0:
+        return source
+    return SourceAndLensLight(source, build_lens_light(params, n_lens_light))
+
+
+def lens_light_params(components) -> Params:
+    """Lens-light entries of a parameter dict from a sequence of components, each a dict
+    (``R_sersic``, ``n_sersic``, ``q``, ``phi``, ``center_x``, ``center_y``; other keys such
+    as ``amp`` are ignored) or a :class:`~jaxcab.light.sersic.Sersic`. The components share
+    one centre: that of the first (``ValueError`` if they differ by more than 1e-9")."""
+    comps = list(components)
+    if not comps:
+        raise ValueError("lens_light_params needs at least one component")
+    rows = []
+    for c in comps:
+        if isinstance(c, Sersic):
+            c = dict(R_sersic=c.R_sersic, n_sersic=c.n_sersic, q=c.q, phi=c.phi,
+                     center_x=c.center_x, center_y=c.center_y)
+        if not isinstance(c, dict):
+            raise ValueError(f"lens-light components must be dicts or Sersic, got {type(c)}")
+        rows.append({k: float(c[k]) for k in ("R_sersic", "n_sersic", "q", "phi",
+                                              "center_x", "center_y")})
+    centres = np.array([[r["center_x"], r["center_y"]] for r in rows])
+    if np.any(np.abs(centres - centres[0]) > 1e-9):
+        raise ValueError(f"lens-light components must share one centre, got {centres.tolist()}")
+    e = [ellipticity_from_q_phi(r["q"], r["phi"]) for r in rows]
+    return {
+        "lens_light_center": jnp.asarray(centres[0], jnp.float64),
+        "lens_light_R_sersic": jnp.array([r["R_sersic"] for r in rows], jnp.float64),
+        "lens_light_n_sersic": jnp.array([r["n_sersic"] for r in rows], jnp.float64),
+        "lens_light_e": jnp.stack(e).astype(jnp.float64),
+    }
+
+
+def with_lens_light(model, params: Params, components):
+    """``(model', params')``: a :class:`MacroModel` or :class:`CABModel` with
+    ``n_lens_light = len(components)`` and the lens-light entries
+    (:func:`lens_light_params`) added to ``params`` (e.g. a mock's
+    ``settings["lens_light"]`` for ``init="truth"``-style tests)."""
+    if not isinstance(model, MacroModel | CABModel):
+        raise ValueError(f"model must be a MacroModel or CABModel, got {type(model).__name__}")
+    entries = lens_light_params(components)
+    n = int(entries["lens_light_R_sersic"].shape[0])
+    base = {k: v for k, v in params.items() if not k.startswith("lens_light_")}
+    return dataclasses.replace(model, n_lens_light=n), {**base, **entries}
 
 
 def build_source(params: Params, n_max: int):
@@ -109,10 +197,17 @@ class MacroModel(eqx.Module):
     multipoles: bool = eqx.field(static=True, default=False)
     n_max: int = eqx.field(static=True, default=5)
     n_images: int = eqx.field(static=True, default=4)
+    n_lens_light: int = eqx.field(static=True, default=0)
+
+    def __check_init__(self):
+        _check_n_lens_light("MacroModel", self.n_lens_light)
 
     @property
     def space(self) -> ParameterSpace:
         tr, shapes = _source_transforms(self.n_images)
+        ll_tr, ll_shapes = _lens_light_transforms(self.n_lens_light)
+        tr.update(ll_tr)
+        shapes.update(ll_shapes)
         tr.update(theta_E=Positive(), t=Interval(*T_RANGE), e_lens=Ellipticity(),
                   center_lens=Identity(), gamma_ext=Identity())
         shapes.update(theta_E=(), t=(), e_lens=(2,), center_lens=(2,), gamma_ext=(2,))
@@ -135,8 +230,11 @@ class MacroModel(eqx.Module):
         return lens
 
     def build(self, params: Params):
-        """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`."""
-        return self.lens(params), build_source(params, self.n_max), build_point_sources(params)
+        """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`
+        (``source_light`` a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` with
+        lens light)."""
+        return (self.lens(params), build_light(params, self.n_max, self.n_lens_light),
+                build_point_sources(params))
 
 
 def macro_params(lens_params, source: Params, x_images, y_images, *, multipoles: bool) -> Params:
@@ -190,8 +288,10 @@ class CABModel(eqx.Module):
     sign_s_tan: tuple[float, ...] = eqx.field(static=True)
     quasar_source: tuple[float, float] = eqx.field(static=True, default=(0.0, 0.0))
     n_max: int = eqx.field(static=True, default=5)
+    n_lens_light: int = eqx.field(static=True, default=0)
 
     def __check_init__(self):
+        _check_n_lens_light("CABModel", self.n_lens_light)
         n = len(self.sign_lambda_rad)
         if n < 1 or len(self.sign_lambda_tan) != n or len(self.sign_s_tan) != n:
             raise ValueError("CABModel: one sign per image for lambda_rad, lambda_tan, s_tan")
@@ -201,11 +301,12 @@ class CABModel(eqx.Module):
                                  f"{getattr(self, name)}")
 
     @classmethod
-    def from_signs(cls, lambda_rad, lambda_tan, s_tan, quasar_source=(0.0, 0.0), n_max=5):
+    def from_signs(cls, lambda_rad, lambda_tan, s_tan, quasar_source=(0.0, 0.0), n_max=5,
+                   n_lens_light=0):
         """Model whose signs are those of the given (initial) values."""
         qs = tuple(float(v) for v in np.asarray(quasar_source, dtype=float))
         return cls(_sign_tuple(lambda_rad), _sign_tuple(lambda_tan), _sign_tuple(s_tan), qs,
-                   n_max)
+                   n_max, n_lens_light)
 
     @property
     def n_images(self) -> int:
@@ -220,6 +321,9 @@ class CABModel(eqx.Module):
                   phi_tan=Identity(), dtan_lambda_tan=Identity())
         for name in ("lambda_rad", "lambda_tan", "s_tan", "phi_tan", "dtan_lambda_tan"):
             shapes[name] = (n,)
+        ll_tr, ll_shapes = _lens_light_transforms(self.n_lens_light)
+        tr.update(ll_tr)
+        shapes.update(ll_shapes)
         return ParameterSpace.create(tr, shapes)
 
     def lens(self, params: Params) -> PerCutout:
@@ -232,8 +336,11 @@ class CABModel(eqx.Module):
         return PerCutout(cab)
 
     def build(self, params: Params):
-        """``(PerCutout lens, source_light, point_sources)`` for the likelihood."""
-        return self.lens(params), build_source(params, self.n_max), build_point_sources(params)
+        """``(PerCutout lens, source_light, point_sources)`` for the likelihood (with lens
+        light, ``source_light`` is a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight`:
+        one global lens light evaluated in every cutout's sky coordinates)."""
+        return (self.lens(params), build_light(params, self.n_max, self.n_lens_light),
+                build_point_sources(params))
 
 
 def cab_model_from_lens(lens, x_images, y_images, source: Params, *, n_max: int = 5,

@@ -5,6 +5,9 @@
 - ``psf``: :class:`GaussianPSF`; binning + PSF of a (cutout + margin) region as two matrices,
   ``model = K_y @ S @ K_x.T`` (:class:`SeparableBlur`, :func:`blur_operator`); point sources
   integrated exactly over pixels (:func:`point_source_basis`).
+- ``pixel_psf``: :class:`PixelPSF` (HST/JWST-like stamps, optionally supersampled): FFT
+  convolution (:class:`PixelBlur`) and bilinearly shifted point sources, lenstronomy's
+  ``PIXEL`` conventions; ``psf_kernels``: a synthetic HST-like stamp for mocks.
 - ``noise``: :class:`NoiseModel` (HST-like defaults), pixel variance, Poisson + background
   noise realisations (vmapped), residual resampling for real data, SNR.
 - ``cutouts``: :class:`Cutout` windows, :func:`make_cutouts` (disjoint cutouts around the

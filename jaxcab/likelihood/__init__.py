@@ -4,13 +4,15 @@
   :func:`make_data` -> :class:`CutoutData` (one data stack or a batch of realisations),
   :class:`PerCutout` / :func:`per_cutout` (one lens per cutout, the CAB set-up).
 - ``design``: the design matrix (lensed, blurred source basis; point sources), model cutouts.
+- ``lens_light``: :class:`SourceAndLensLight`, the unlensed deflector light solved with the
+  source (pass it as ``source_light``).
 - ``linear``: Jacobi-scaled, ridge-regularised Cholesky weighted least squares.
 - ``positions``: the image-position term (images map back to one source position).
 - ``imaging``: :func:`log_likelihood`, the entry point, -> :class:`LikelihoodResult`.
 
 Typical use (CAB set-up)::
 
-    problem = make_problem(frame, cutouts, psf, supersampling=3)
+    problem = make_problem(frame, cutouts, psf, supersampling=3)   # GaussianPSF or PixelPSF
     data = make_data(problem, sim.data, noise)          # (n_real, ny, nx) also works
     lens = PerCutout(CurvedArcSIE(x0, y0, ...))         # fields of shape (4,)
     res = log_likelihood(problem, data, lens, Sersic(...) + Shapelets(5, beta),
@@ -25,6 +27,7 @@ from jaxcab.likelihood.design import (
     with_amplitudes,
 )
 from jaxcab.likelihood.imaging import DEFAULT_COND_MAX, LikelihoodResult, log_likelihood
+from jaxcab.likelihood.lens_light import SourceAndLensLight
 from jaxcab.likelihood.linear import (
     DEFAULT_DEGENERATE_TOL,
     DEFAULT_RIDGE,
@@ -57,6 +60,7 @@ __all__ = [
     "LikelihoodResult",
     "LinearSolution",
     "PerCutout",
+    "SourceAndLensLight",
     "design_matrix",
     "image_position_chi2",
     "log_likelihood",

@@ -2,16 +2,24 @@
 
 Column order (the order of the linear amplitudes): the source light's basis
 (``source_light.basis``, e.g. the unit-amplitude Sérsic image then the 21 shapelets of
-``n_max = 5``), then one column per point source (each rendered on every cutout). Each column
-is an image stack ``(n_cut, H, W)`` in flux per pixel, zero on padded pixels:
+``n_max = 5``), then the lens light's basis if ``source_light`` is a
+:class:`~jaxcab.likelihood.lens_light.SourceAndLensLight`, then one column per point source
+(each rendered on every cutout). Each column is an image stack ``(n_cut, H, W)`` in flux per
+pixel, zero on padded pixels:
 
 - source columns: ``blur(basis(ray_shoot(lens_k, x_k, y_k)))`` on the supersampled,
   margin-extended grid of cutout ``k``, with ``lens_k`` the shared lens or the ``k``-th lens of
   a :class:`~jaxcab.likelihood.problem.PerCutout`; the ray shooting and the basis are
   evaluated on all cutouts at once (one vmap, no Python loop over cutouts);
-- point-source columns: the pixel-integrated PSF of a unit-flux source at ``(x_j, y_j)`` on
-  each cutout's pixels (:func:`~jaxcab.imaging.psf.point_source_basis_xy`); a source that lies
-  outside every cutout gives a (numerically) zero column, see ``linear``.
+- lens-light columns: ``blur(lens_light.basis(x_k, y_k))``, unlensed, same grids and PSF;
+- point-source columns: the PSF of a unit-flux source at ``(x_j, y_j)`` on each cutout's
+  pixels: the Gaussian integrated over pixels (:func:`~jaxcab.imaging.psf.point_source_basis_xy`)
+  or the bilinearly shifted pixel kernel
+  (:func:`~jaxcab.imaging.pixel_psf.point_source_basis_xy`); a source that lies outside every
+  cutout gives a (numerically) zero column, see ``linear``.
+
+``blur`` is the problem's PSF operator: separable matrices for a Gaussian PSF, an FFT
+convolution for a pixel PSF (:meth:`~jaxcab.likelihood.problem.CutoutProblem.apply_blur`).
 """
 
 # jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
@@ -23,14 +31,17 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from jaxcab.imaging import pixel_psf
 from jaxcab.imaging.psf import point_source_basis_xy
 from jaxcab.lensing import ray_shoot
 from jaxcab.light.base import LightProfile
 from jaxcab.light.point_source import PointSources
+from jaxcab.likelihood.lens_light import SourceAndLensLight, split_light
 from jaxcab.likelihood.problem import CutoutProblem, PerCutout
 from jaxcab.mass.base import LensProfile
 
 Lens = LensProfile | PerCutout
+Light = LightProfile | SourceAndLensLight
 
 
 def check_lens(problem: CutoutProblem, lens: Lens) -> None:
@@ -68,15 +79,25 @@ def source_columns(
     return problem.apply_blur(source_light.basis(bx, by))
 
 
+def lens_light_columns(
+    problem: CutoutProblem, lens_light: LightProfile
+) -> Float[Array, "n_ll n_cut H W"]:
+    """The unlensed, binned, PSF-convolved basis images of ``lens_light`` on every cutout
+    (evaluated at each cutout's own sky coordinates: one global model for all cutouts)."""
+    return problem.apply_blur(lens_light.basis(problem.x, problem.y))
+
+
 def point_source_columns(
     problem: CutoutProblem, point_sources: PointSources
 ) -> Float[Array, "n_ps n_cut H W"]:
     """Unit-flux images of every point source on every cutout."""
+    if isinstance(problem.psf, pixel_psf.PixelPSF):
+        basis = pixel_psf.point_source_basis_xy
+    else:
+        basis = point_source_basis_xy
 
     def one(xc, yc):
-        return point_source_basis_xy(
-            problem.psf, xc, yc, problem.pixel_scale, point_sources.x, point_sources.y
-        )
+        return basis(problem.psf, xc, yc, problem.pixel_scale, point_sources.x, point_sources.y)
 
     return jnp.swapaxes(jax.vmap(one)(problem.x_pix, problem.y_pix), 0, 1)
 
@@ -84,14 +105,19 @@ def point_source_columns(
 def design_matrix(
     problem: CutoutProblem,
     lens: Lens,
-    source_light: LightProfile | None,
+    source_light: Light | None,
     point_sources: PointSources | None,
 ) -> Float[Array, "n_lin n_cut H W"]:
-    """All columns (source basis, then point sources), zero on padded pixels."""
+    """All columns (source basis, lens-light basis, then point sources), zero on padded
+    pixels. ``source_light``: a light profile, a
+    :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` or None."""
     check_lens(problem, lens)
+    source, lens_light = split_light(source_light)
     cols = []
-    if source_light is not None:
-        cols.append(source_columns(problem, lens, source_light))
+    if source is not None:
+        cols.append(source_columns(problem, lens, source))
+    if lens_light is not None:
+        cols.append(lens_light_columns(problem, lens_light))
     if point_sources is not None:
         cols.append(point_source_columns(problem, point_sources))
     if not cols:
@@ -99,7 +125,7 @@ def design_matrix(
     return jnp.where(problem.mask, jnp.concatenate(cols, axis=0), 0.0)
 
 
-def n_linear(source_light: LightProfile | None, point_sources: PointSources | None) -> int:
+def n_linear(source_light: Light | None, point_sources: PointSources | None) -> int:
     """Number of linear amplitudes (columns of the design matrix)."""
     n = 0 if source_light is None else source_light.n_linear
     return n + (0 if point_sources is None else point_sources.n_linear)
@@ -108,7 +134,7 @@ def n_linear(source_light: LightProfile | None, point_sources: PointSources | No
 def render_cutouts(
     problem: CutoutProblem,
     lens: Lens,
-    source_light: LightProfile | None,
+    source_light: Light | None,
     point_sources: PointSources | None,
 ) -> Float[Array, "n_cut H W"]:
     """Model cutouts with the models' own amplitudes (no solve): the design matrix
@@ -123,10 +149,10 @@ def render_cutouts(
 
 
 def with_amplitudes(
-    source_light: LightProfile | None,
+    source_light: Light | None,
     point_sources: PointSources | None,
     amplitudes: Float[Array, " n_lin"],
-) -> tuple[LightProfile | None, PointSources | None]:
+) -> tuple[Light | None, PointSources | None]:
     """Put solved amplitudes (in design-matrix order) back into the models."""
     n_src = 0 if source_light is None else source_light.n_linear
     if amplitudes.shape[-1] != n_linear(source_light, point_sources):

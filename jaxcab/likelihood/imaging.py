@@ -38,6 +38,7 @@ from jaxcab.imaging.noise import variance
 from jaxcab.light.base import LightProfile
 from jaxcab.light.point_source import PointSources
 from jaxcab.likelihood.design import Lens, design_matrix
+from jaxcab.likelihood.lens_light import SourceAndLensLight
 from jaxcab.likelihood.linear import DEFAULT_DEGENERATE_TOL, DEFAULT_RIDGE, solve_weighted
 from jaxcab.likelihood.positions import ImagePositions, image_position_chi2
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
@@ -95,7 +96,7 @@ def log_likelihood(
     problem: CutoutProblem,
     data: CutoutData,
     lens: Lens,
-    source_light: LightProfile | None,
+    source_light: LightProfile | SourceAndLensLight | None,
     point_sources: PointSources | None,
     *,
     positions: ImagePositions | None = None,
@@ -110,7 +111,9 @@ def log_likelihood(
     the cutout data (:func:`~jaxcab.likelihood.problem.make_data`), one stack or a batch of
     realisations; ``lens``: a lens shared by all cutouts or a
     :class:`~jaxcab.likelihood.problem.PerCutout` (one lens per cutout); ``source_light``:
-    the shared source (its amplitudes are ignored: solved); ``point_sources``: the quasar
+    the shared source (its amplitudes are ignored: solved), or a
+    :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` adding the unlensed lens light
+    (its amplitudes solved with the others); ``point_sources``: the quasar
     images (positions used, fluxes solved). ``positions``: the image-position term, or None.
     ``ridge``, ``degenerate_tol``: see :mod:`~jaxcab.likelihood.linear`; ``cond_max``: the
     threshold of ``ill_conditioned``. Differentiable in every array field of the models.

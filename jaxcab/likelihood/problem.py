@@ -3,8 +3,11 @@
 - :class:`CutoutProblem` (build it with :func:`make_problem`, once, outside ``jit``): the
   cutouts of a frame stacked and zero-padded to ``(n_cut, H, W)`` with their mask, the
   supersampled margin-extended sub-pixel centres at which the source light is evaluated
-  (``(n_cut, (H + 2m) s, (W + 2m) s)``), the one :class:`~jaxcab.imaging.psf.SeparableBlur`
-  that serves every cutout, and the 1-D pixel centres of each cutout for the point sources.
+  (``(n_cut, (H + 2m) s, (W + 2m) s)``), the one blur that serves every cutout (a
+  :class:`~jaxcab.imaging.psf.SeparableBlur` for a :class:`~jaxcab.imaging.psf.GaussianPSF`,
+  two small matrices; a :class:`~jaxcab.imaging.pixel_psf.PixelBlur`, FFT convolution, for a
+  :class:`~jaxcab.imaging.pixel_psf.PixelPSF`), and the 1-D pixel centres of each cutout for
+  the point sources.
 - :class:`CutoutData` (:func:`make_data`): the data on those cutouts, one image stack
   ``(n_cut, H, W)`` or a batch of noise realisations ``(n_real, n_cut, H, W)``, with the
   variance used as weights in the linear solve and the noise model of the likelihood.
@@ -42,6 +45,7 @@ from jaxcab.imaging.cutouts import (
 )
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, validate_data, variance
+from jaxcab.imaging.pixel_psf import PixelBlur, PixelPSF, pixel_blur_operator
 from jaxcab.imaging.psf import GaussianPSF, SeparableBlur, blur_operator, required_margin
 from jaxcab.mass.base import LensProfile
 
@@ -55,8 +59,8 @@ class CutoutProblem(eqx.Module):
     ``(n_cut, H)`` (pixel centres); ``mask`` ``(n_cut, H, W)``, True on real cutout pixels.
     """
 
-    psf: GaussianPSF
-    blur: SeparableBlur
+    psf: GaussianPSF | PixelPSF
+    blur: SeparableBlur | PixelBlur
     x: Float[Array, "n_cut Hs Ws"]
     y: Float[Array, "n_cut Hs Ws"]
     x_pix: Float[Array, "n_cut W"]
@@ -76,7 +80,10 @@ class CutoutProblem(eqx.Module):
         ``blur`` holds the pixel-level matrices ``d G`` (``(H, H + 2m)``, ``(W, W + 2m)``):
         the same linear map as ``K = d G B`` of :func:`~jaxcab.imaging.psf.blur_operator`,
         with ``s²`` times fewer multiplications. Otherwise ``blur`` holds the full
-        supersampled matrices (``supersampled_convolution=True``)."""
+        supersampled matrices (``supersampled_convolution=True``). A
+        :class:`~jaxcab.imaging.pixel_psf.PixelBlur` bins (or not) by itself."""
+        if isinstance(self.blur, PixelBlur):
+            return self.blur(sb)
         if self.bin_first and self.supersampling > 1:
             s = self.supersampling
             *lead, hs, ws = sb.shape
@@ -105,7 +112,7 @@ class CutoutProblem(eqx.Module):
 def make_problem(
     frame: PixelGrid,
     cutouts: Sequence[Cutout],
-    psf: GaussianPSF,
+    psf: GaussianPSF | PixelPSF,
     supersampling: int = 1,
     margin: int | None = None,
     *,
@@ -115,9 +122,18 @@ def make_problem(
     ``frame``, with the extended light supersampled ``supersampling`` times and traced over a
     margin of ``margin`` pixels (default: the PSF kernel radius, which makes every cutout
     pixel equal to the same pixel of a full-frame rendering). The PSF is fixed here (its
-    matrices are precomputed); cutouts of different sizes are zero-padded to the largest."""
+    matrices or kernel are precomputed); cutouts of different sizes are zero-padded to the
+    largest.
+
+    ``psf``: a :class:`~jaxcab.imaging.psf.GaussianPSF` (separable matrices, point sources
+    integrated exactly over pixels) or a :class:`~jaxcab.imaging.pixel_psf.PixelPSF` (FFT
+    convolution, point sources as the bilinearly shifted kernel, lenstronomy's ``PIXEL``).
+    ``supersampled_convolution=True`` with a pixel PSF needs ``supersampling`` equal to the
+    kernel's ``supersampling_factor`` (otherwise ``ValueError``)."""
     if not isinstance(frame, PixelGrid):
         raise ValueError(f"frame must be a PixelGrid, got {type(frame).__name__}")
+    if not isinstance(psf, GaussianPSF | PixelPSF):
+        raise ValueError(f"psf must be a GaussianPSF or a PixelPSF, got {type(psf).__name__}")
     cutouts = tuple(cutouts)
     validate_cutouts(frame, cutouts)
     s = supersampling
@@ -125,16 +141,20 @@ def make_problem(
         raise ValueError(f"supersampling must be a positive integer, got {s!r}")
     s = int(s)
     opts = dict(supersampled_convolution=supersampled_convolution)
-    if margin is None:
-        margin = required_margin(psf, frame.pixel_scale, s, **opts)
     h = max(c.ny for c in cutouts)
     w = max(c.nx for c in cutouts)
     bin_first = not (supersampled_convolution and s > 1)
     grid = PixelGrid(w, h, frame.pixel_scale)
-    if bin_first:
-        blur = blur_operator(psf, grid, 1, margin)
+    if isinstance(psf, PixelPSF):
+        blur = pixel_blur_operator(psf, grid, s, margin, **opts)
+        margin = blur.margin
     else:
-        blur = blur_operator(psf, grid, s, margin, supersampled_convolution=True)
+        if margin is None:
+            margin = required_margin(psf, frame.pixel_scale, s, **opts)
+        if bin_first:
+            blur = blur_operator(psf, grid, 1, margin)
+        else:
+            blur = blur_operator(psf, grid, s, margin, supersampled_convolution=True)
     x, y = stacked_coordinates(frame, cutouts, s, margin)
     x_pix, y_pix = cutout_pixel_centres(frame, cutouts)
     _, mask = stack_cutouts(jnp.zeros(frame.shape), cutouts)

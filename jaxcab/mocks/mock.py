@@ -19,6 +19,7 @@ import numpy as np
 from jaxcab.imaging.cutouts import Cutout
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, add_noise
+from jaxcab.imaging.pixel_psf import PixelPSF
 from jaxcab.imaging.psf import GaussianPSF
 from jaxcab.lensing import CurvedArcQuantities
 from jaxcab.mocks.lens_sampling import MockLensParams
@@ -92,7 +93,7 @@ class Mock:
     point_source_model: np.ndarray
     noise_map: np.ndarray
     frame: PixelGrid
-    psf: GaussianPSF
+    psf: GaussianPSF | PixelPSF
     noise: NoiseModel
     supersampling: int
     cutouts: tuple[Cutout, ...]
@@ -141,7 +142,7 @@ class Mock:
             "frame": {"nx": self.frame.nx, "ny": self.frame.ny,
                       "pixel_scale": float(self.frame.pixel_scale),
                       "origin": [float(v) for v in self.frame.origin]},
-            "psf": {"sigma": float(self.psf.sigma), "truncation": float(self.psf.truncation)},
+            "psf": _psf_metadata(self.psf),
             "noise": {"sigma_bkg": float(self.noise.sigma_bkg), "t_exp": float(self.noise.t_exp)},
             "supersampling": int(self.supersampling),
             "cutouts": [[c.row0, c.col0, c.ny, c.nx] for c in self.cutouts],
@@ -162,6 +163,8 @@ class Mock:
         arrays.update({f"truth.{k}": np.asarray(getattr(self.truth, k)) for k in _TRUTH_ARRAYS})
         for name, value in self.truth.curved_arc._asdict().items():
             arrays[f"truth.curved_arc.{name}"] = np.asarray(value)
+        if isinstance(self.psf, PixelPSF):
+            arrays["psf.kernel"] = np.asarray(self.psf.kernel)
         arrays["metadata"] = np.array(json.dumps(self._metadata()))
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as fh:
@@ -211,7 +214,7 @@ class Mock:
         return cls(
             **{k: arrays[k] for k in _IMAGE_ARRAYS},
             frame=PixelGrid(fr["nx"], fr["ny"], fr["pixel_scale"], origin=tuple(fr["origin"])),
-            psf=GaussianPSF(**meta["psf"]),
+            psf=_psf_from_metadata(meta["psf"], arrays),
             noise=NoiseModel(**meta["noise"]),
             supersampling=int(meta["supersampling"]),
             cutouts=tuple(Cutout(*c) for c in meta["cutouts"]),
@@ -222,3 +225,16 @@ class Mock:
             snr_arc=float(meta["snr_arc"]),
             settings=meta["settings"],
         )
+
+
+def _psf_metadata(psf) -> dict[str, Any]:
+    """JSON description of the PSF (a pixel kernel itself goes in the arrays as psf.kernel)."""
+    if isinstance(psf, PixelPSF):
+        return {"kind": "pixel", "supersampling_factor": int(psf.supersampling_factor)}
+    return {"sigma": float(psf.sigma), "truncation": float(psf.truncation)}
+
+
+def _psf_from_metadata(meta: dict[str, Any], arrays: dict[str, np.ndarray]):
+    if meta.get("kind") == "pixel":
+        return PixelPSF(arrays["psf.kernel"], int(meta["supersampling_factor"]))
+    return GaussianPSF(**meta)
