@@ -223,7 +223,7 @@ def test_broken_fit_is_reported_not_converged(mock, noiseless_fit):
 
 
 def test_bad_input(mock):
-    with pytest.raises(NotImplementedError):
+    with pytest.raises(ValueError, match="Mock or an Observation"):
         fit_cab(np.zeros((90, 90)), images=np.zeros((90, 90)))
     with pytest.raises(ValueError, match="init"):
         cab_init(mock, "macro")

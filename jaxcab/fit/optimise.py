@@ -204,21 +204,26 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
              positions: ImagePositions | None = None, n_starts: int = 1, key=None,
              jitter: float = 1.0, scale_range: tuple[float, float] = (1 / 3, 3.0),
              prior_width: float = 10.0, rtol: float = 1e-8, atol: float = 1e-5,
-             max_steps: int = 500, whiten=None) -> Optimisation:
+             max_steps: int = 500, whiten=None, u_starts=None, u_ref=None,
+             scales: Sequence[str] = SOURCE_SCALES) -> Optimisation:
     """Minimise the loss of ``model`` from the guess ``params0`` (constrained, validated) on
     every realisation of ``data`` (batched or not) and every start, in one compiled call.
 
     ``whiten``: ``(T, T_inv)`` to reuse (e.g. the same preconditioner for separate fits);
     default from the Hessian at the guess on the first data set. ``atol`` is in sigma units
     of the whitened coordinates, ``rtol`` relative (optimistix's Cauchy criterion on the
-    parameters and the loss). Returns an :class:`Optimisation`.
+    parameters and the loss). ``u_starts``: explicit unconstrained starts ``(n_starts, n)``
+    (e.g. :func:`jaxcab.fit.global_search.spread_starts`) instead of :func:`make_starts`
+    around the guess; the guess stays the preconditioner's centre and ``u_ref``. Returns an
+    :class:`Optimisation`. ``u_ref``: the centre of the weak prior (default the guess).
+    ``scales``: the parameters :func:`make_starts` spreads over ``scale_range``.
     """
     if n_starts < 1 or max_steps < 1:
         raise ValueError(f"n_starts and max_steps must be >= 1, got {n_starts}, {max_steps}")
     key = jax.random.PRNGKey(0) if key is None else key
     space = model.space
     u_c = space.to_unconstrained(params0)
-    u_ref = u_c
+    u_ref = u_c if u_ref is None else jnp.asarray(u_ref, jnp.float64)
     d, var, fixed = _as_batch(data)
     f0 = None if fixed is None else fixed[0]
     t0 = time.perf_counter()
@@ -232,8 +237,14 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     if not np.isfinite(loss0):
         raise ValueError(f"the loss at the initial guess is not finite ({loss0})")
     t_hess = time.perf_counter() - t0
-    u_starts = make_starts(space, u_c, t_mat, n_starts, key, jitter=jitter,
-                           scale_range=scale_range)
+    if u_starts is None:
+        u_starts = make_starts(space, u_c, t_mat, n_starts, key, jitter=jitter,
+                               scale_range=scale_range, scales=scales)
+    else:
+        u_starts = np.asarray(u_starts, dtype=float)
+        if u_starts.shape != (n_starts, space.size) or not np.all(np.isfinite(u_starts)):
+            raise ValueError(f"u_starts must be finite of shape {(n_starts, space.size)}, got "
+                             f"{u_starts.shape}")
     z0 = jnp.asarray((u_starts - np.asarray(u_c)[None]) @ t_inv.T)
     # rtol, atol as arrays: traced, so changing them does not recompile
     args = (model, problem, positions, prior_width, u_ref, u_c, jnp.asarray(t_mat), z0, d,

@@ -1,8 +1,10 @@
 """Fit entry points and their results: :func:`fit_macromodel` -> :class:`FitResult`,
 :func:`fit_cab` -> :class:`CABResult`.
 
-Both work on a :class:`~jaxcab.mocks.Mock` (data, instrument, cutouts); hand-built data raise
-``NotImplementedError`` for now. Flux ratios follow :mod:`jaxcab.stats`: natural logarithms,
+Both work on a :class:`~jaxcab.mocks.Mock` (data, instrument, cutouts) or an
+:class:`~jaxcab.observation.Observation` (a user's own image; no truth, so ``init="truth"``
+needs ``Observation.from_mock``; ``fit_cab`` resamples the residuals of its ``init`` fit,
+:mod:`jaxcab.fit.resample`). Flux ratios follow :mod:`jaxcab.stats`: natural logarithms,
 ``[F01, F02, F03, F12, F13, F23]``, image k = cutout k.
 
 - macromodel: ``|mu|`` of the fitted lens at the fitted image positions;
@@ -29,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcab.fit.global_search import check_image_positions, search_starts
 from jaxcab.fit.models import (
     CABModel,
     MacroModel,
@@ -38,17 +41,21 @@ from jaxcab.fit.models import (
     source_params,
 )
 from jaxcab.fit.optimise import Optimisation, minimise
+from jaxcab.fit.resample import residual_realizations
 from jaxcab.fit.sample import DEFAULT_SIGMA_S, Posterior, cab_uncertainty, sample_posterior
 from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
-from jaxcab.lensing import magnification, ray_shoot
+from jaxcab.imaging.cutouts import stack_cutouts
+from jaxcab.lensing import magnification
 from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
 from jaxcab.likelihood.problem import make_data, make_problem
-from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
 from jaxcab.mocks.mock import Mock
 from jaxcab.mocks.sources import SersicSourceParams
+from jaxcab.observation import Observation
 from jaxcab.stats import geometric_median, log_flux_ratios
 
 MODELS = ("epl_shear", "epl_shear_multipoles")
+#: the factors over which the polish spreads the best start's source scales
+POLISH_SCALE_RANGE = (0.25, 4.0)
 
 
 def _np(params) -> dict[str, np.ndarray]:
@@ -65,7 +72,13 @@ class FitResult:
     ``loss_start`` (the guess); ``compile_s``, ``run_s``. With ``sample=True``:
     ``posterior`` (:class:`~jaxcab.fit.sample.Posterior`), ``covariance`` (6, 6) of the
     flux-ratio draws, ``sigma`` (6,) half-width of their central 50% credible interval (the
-    paper's macromodel sigma_ij), ``sigma_std`` (6,) their std; otherwise None."""
+    paper's macromodel sigma_ij), ``sigma_std`` (6,) their std; otherwise None.
+
+    ``start_*`` are those of the multi-start stage; ``search`` records the rest:
+    ``"info"`` (:class:`~jaxcab.fit.global_search.SearchInfo` of the point-source stage, None
+    with an ``init``), ``"polish_losses"``, ``"polish_converged"``, ``"polish_steps"`` (the
+    restart from the best start with the preconditioner recomputed there) and
+    ``"best_stage"`` ("starts" | "polish")."""
 
     model: MacroModel
     params: dict[str, np.ndarray]
@@ -84,6 +97,7 @@ class FitResult:
     sigma: np.ndarray | None = None
     sigma_std: np.ndarray | None = None
     posterior: Posterior | None = None
+    search: dict | None = None
 
     @property
     def lens(self):
@@ -142,17 +156,47 @@ class CABResult:
 
 # ------------------------------------------------------------------------------ helpers
 def _problem_and_data(mock_or_data, images=None):
-    if not isinstance(mock_or_data, Mock):
-        raise NotImplementedError(
-            "fits take a jaxcab Mock for now; hand-built data (image, noise, PSF, cutouts) "
-            "are not supported yet"
+    """``(mock_or_obs, problem, data)`` of a :class:`Mock` or an
+    :class:`~jaxcab.observation.Observation` (its data, or ``images``: frames or cutout
+    stacks, one or a batch)."""
+    if not isinstance(mock_or_data, Mock | Observation):
+        raise ValueError(
+            "fits take a jaxcab Mock or an Observation (jaxcab.observation: make_observation, "
+            f"Observation.from_mock, jaxcab.io.fits.read_observation), got "
+            f"{type(mock_or_data).__name__}"
         )
     mock = mock_or_data
     if len(mock.cutouts) != 4:
-        raise ValueError(f"a quad fit needs 4 cutouts, the mock has {len(mock.cutouts)}")
+        raise ValueError(f"a quad fit needs 4 cutouts, got {len(mock.cutouts)}")
     problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
-    data = make_data(problem, mock.data if images is None else images, mock.noise)
+    data = _make_data(mock, problem, mock.data if images is None else images)
     return mock, problem, data
+
+
+def _make_data(mock, problem, images):
+    """:func:`make_data` with the observation's rms map, if it has one (stacked on the
+    cutouts and broadcast over a batch; pixels outside the cutouts may be masked: inf)."""
+    rms = mock.noise_map if isinstance(mock, Observation) else None
+    if rms is None:
+        return make_data(problem, images, mock.noise)
+    images = np.asarray(images, dtype=float)
+    if images.shape[-2:] == problem.frame.shape:
+        images = np.asarray(stack_cutouts(images, problem.cutouts)[0])
+    mask = np.asarray(problem.mask)
+    rms_stack = np.where(mask, np.asarray(stack_cutouts(np.where(np.isfinite(rms), rms, 1.0),
+                                                       problem.cutouts)[0]), 1.0)
+    if images.shape[-3:] != rms_stack.shape:
+        raise ValueError(f"images of shape {images.shape} match neither the frame "
+                         f"{problem.frame.shape} nor the cutouts {rms_stack.shape}")
+    return make_data(problem, images, mock.noise,
+                     noise_map=np.broadcast_to(rms_stack, images.shape))
+
+
+def _quasar_positions(mock) -> tuple[np.ndarray, np.ndarray]:
+    """The measured image positions: an Observation's, or the mock's true ones."""
+    if isinstance(mock, Observation):
+        return np.asarray(mock.x_images), np.asarray(mock.y_images)
+    return np.asarray(mock.truth.x_images), np.asarray(mock.truth.y_images)
 
 
 def _truth_source(mock: Mock, beta_frac: float = 0.5) -> dict:
@@ -163,21 +207,6 @@ def _truth_source(mock: Mock, beta_frac: float = 0.5) -> dict:
         return source_params(s.R_sersic, s.n_sersic, s.q, s.phi, s.center_x, s.center_y,
                              beta_frac * s.R_sersic)
     return source_params(0.2, 1.0, 0.9, 0.0, s.center_x, s.center_y, beta_frac * 0.2)
-
-
-def _generic_macro_guess(mock: Mock, multipoles: bool) -> dict:
-    """A data-only guess: images at the mock's quasar positions (measured to ~mas in real
-    data), lens centre at their centroid, theta_E their mean distance from it, t = 1, small
-    ellipticity and shear, a compact source at the mean ray-shot image position."""
-    x, y = np.asarray(mock.truth.x_images), np.asarray(mock.truth.y_images)
-    cx, cy = float(np.mean(x)), float(np.mean(y))
-    theta_e = float(np.mean(np.hypot(x - cx, y - cy)))
-    lp = MockLensParams(EPLShearParams(theta_e, 1.0, 0.9, 0.0, 0.02, 0.0, cx, cy))
-    p = macro_params(lp, source_params(0.2, 1.0, 0.9, 0.0, 0.0, 0.0, 0.1), x, y,
-                     multipoles=multipoles)
-    bx, by = ray_shoot(MacroModel(multipoles).lens(p), x, y)
-    p["source_center"] = jnp.array([jnp.mean(bx), jnp.mean(by)])
-    return p
 
 
 def _derived_macro(model: MacroModel, params) -> dict[str, float]:
@@ -202,16 +231,27 @@ def fit_macromodel(
     max_steps: int = 500,
     jitter: float = 1.0,
     sigma_astro: float = DEFAULT_SIGMA_ASTRO,
+    image_positions=None,
+    n_candidates: int = 64,
+    polish: bool = True,
     sample: bool = False,
     sample_options: dict | None = None,
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
 
-    ``init``: None (a generic guess from the image positions, see ``_generic_macro_guess``),
-    ``"truth"`` (the mock's true lens and source: for tests), or a parameter dict.
-    ``n_starts`` starts around it (source scales spread, see :mod:`jaxcab.fit.optimise`),
-    vmapped in one compiled call; the best is kept and every start is reported.
+    ``init``: None (the global search of :mod:`jaxcab.fit.global_search`: ``n_candidates``
+    SIE + shear lenses fitted to the measured image positions, the distinct ones ranked by
+    the full loss, the best ``n_starts`` of them with the source scales spread),
+    ``"truth"`` (the mock's true lens and source: for tests), or a parameter dict (``n_starts``
+    starts around it: source scales spread and ``jitter``, see :mod:`jaxcab.fit.optimise`).
+    The starts run vmapped in one compiled call; every start is reported. With ``polish``
+    (default) the best start is restarted (``n_starts`` starts, the preconditioner
+    recomputed at it, ``jitter`` / 2, the source scales spread again over
+    ``POLISH_SCALE_RANGE`` around the best ones: the shapelet ``beta`` has nearby optima a
+    few units of loss apart; the same compiled call) and the better of the two stages is
+    kept. ``image_positions``: the measured ``(x, y)`` of the four
+    images (arcsec; default the mock's): they seed the point sources and the search.
     ``sigma_astro``: rms of the image-position term (arcsec). ``sample``: NUTS from the
     best fit (:func:`~jaxcab.fit.sample.sample_posterior`, options ``sample_options``) fills
     ``covariance``, ``sigma``, ``sigma_std``, ``posterior``. Other keywords go to
@@ -221,28 +261,60 @@ def fit_macromodel(
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     mock, problem, data = _problem_and_data(mock_or_data)
     setup = MacroModel(multipoles=model == "epl_shear_multipoles")
+    if image_positions is None:
+        image_positions = _quasar_positions(mock)
+    x_obs, y_obs = check_image_positions(*image_positions)
+    positions = ImagePositions(sigma_astro)
+    key = jax.random.PRNGKey(seed)
+    info, u_starts = None, None
     if init is None:
-        params0 = _generic_macro_guess(mock, setup.multipoles)
+        params0, u_starts, info = search_starts(
+            setup, problem, data, positions, x_obs, y_obs, n_starts=n_starts,
+            n_candidates=n_candidates, seed=seed,
+            prior_width=minimise_options.get("prior_width", 10.0))
     elif isinstance(init, str):
         if init != "truth":
             raise ValueError(f"init must be None, 'truth' or a parameter dict, got {init!r}")
         t = mock.truth
-        params0 = macro_params(t.lens_params, _truth_source(mock), t.x_images, t.y_images,
+        # the truth's lens and source with the measured image positions
+        params0 = macro_params(t.lens_params, _truth_source(mock), x_obs, y_obs,
                                multipoles=setup.multipoles)
-    else:
+    elif isinstance(init, dict):
         params0 = dict(init)
-    positions = ImagePositions(sigma_astro)
-    opt = minimise(setup, problem, data, params0, positions=positions,
-                   n_starts=n_starts, key=jax.random.PRNGKey(seed), jitter=jitter,
-                   max_steps=max_steps, **minimise_options)
-    result = _macro_result(setup, opt)
+        setup.space.validate(params0)  # names, shapes, domains, finite: ValueError
+    else:
+        raise ValueError(f"init must be None, 'truth' or a parameter dict, got {init!r}")
+    u_ref = setup.space.to_unconstrained(params0)
+    opt = minimise(setup, problem, data, params0, positions=positions, n_starts=n_starts,
+                   key=key, jitter=jitter, max_steps=max_steps, u_starts=u_starts,
+                   u_ref=u_ref, **minimise_options)
+    search = {"info": info, "best_stage": "starts"}
+    final = opt
+    if polish:
+        best = setup.space.to_constrained(jnp.asarray(opt.u_best[0]))
+        opt2 = minimise(setup, problem, data, best, positions=positions, n_starts=n_starts,
+                        key=jax.random.fold_in(key, 2), jitter=0.5 * jitter,
+                        scale_range=POLISH_SCALE_RANGE, max_steps=max_steps, u_ref=u_ref,
+                        **minimise_options)
+        search.update(polish_losses=opt2.loss[0], polish_converged=opt2.converged[0],
+                      polish_steps=opt2.num_steps[0])
+        if _better(opt2, opt):
+            search["best_stage"] = "polish"
+            final = opt2
+    result = dataclasses.replace(_macro_result(setup, opt, final), search=search)
     if not sample:
         return result
     post = sample_posterior(setup, problem, data, result.params, positions=positions,
-                            **_sample_kwargs(setup, params0, opt, seed, sample_options,
+                            **_sample_kwargs(setup, params0, final, seed, sample_options,
                                              minimise_options))
     return dataclasses.replace(result, covariance=post.covariance, sigma=post.half_width_50,
                                sigma_std=post.std, posterior=post)
+
+
+def _better(a: Optimisation, b: Optimisation) -> bool:
+    """Whether ``a``'s best start has a lower (finite) loss than ``b``'s."""
+    la, lb = float(a.loss_best[0]), float(b.loss_best[0])
+    return bool(np.isfinite(la) and (la < lb or not np.isfinite(lb)))
 
 
 def _sample_kwargs(setup, params0, opt: Optimisation, seed, sample_options, minimise_options):
@@ -254,16 +326,21 @@ def _sample_kwargs(setup, params0, opt: Optimisation, seed, sample_options, mini
     return kw
 
 
-def _macro_result(setup: MacroModel, opt: Optimisation) -> FitResult:
-    params = setup.space.to_constrained(jnp.asarray(opt.u_best[0]))
+def _macro_result(setup: MacroModel, opt: Optimisation,
+                  final: Optimisation | None = None) -> FitResult:
+    """The result of the multi-start stage ``opt`` (``start_*``, ``loss_start``) with the
+    best fit of ``final`` (default ``opt``; e.g. the polish); times summed."""
+    stages = [opt] if final is None or final is opt else [opt, final]
+    final = stages[-1]
+    params = setup.space.to_constrained(jnp.asarray(final.u_best[0]))
     mu = np.abs(np.asarray(magnification(setup.lens(params), params["ps_x"], params["ps_y"])))
     return FitResult(
         model=setup, params=_np(params), derived=_derived_macro(setup, params),
         magnifications=mu, log_flux_ratios=np.asarray(log_flux_ratios(mu)),
-        loss=float(opt.loss_best[0]), converged=bool(opt.converged_best[0]),
+        loss=float(final.loss_best[0]), converged=bool(final.converged_best[0]),
         start_losses=opt.loss[0], start_converged=opt.converged[0],
         start_steps=opt.num_steps[0], loss_start=opt.loss_start,
-        compile_s=opt.compile_s, run_s=opt.run_s,
+        compile_s=sum(o.compile_s for o in stages), run_s=sum(o.run_s for o in stages),
     )
 
 
@@ -320,11 +397,22 @@ def fit_cab(
     your set-up). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
     """
     if images is None:
-        if not isinstance(mock_or_data, Mock):
-            raise NotImplementedError("noise resampling needs a Mock for now")
         if n_realizations < 1:
             raise ValueError(f"n_realizations must be >= 1, got {n_realizations}")
-        images = mock_or_data.noise_realizations(n_realizations, jax.random.PRNGKey(seed))
+        if isinstance(mock_or_data, Observation):
+            # real data (paper §3.2.3 footnote): resample the residuals of the macro fit
+            if not isinstance(init, FitResult):
+                raise ValueError(
+                    "fit_cab on an Observation draws its noise realisations from the "
+                    "residuals of an acceptable fit: pass init=<FitResult of fit_macromodel> "
+                    "or the data sets as images="
+                )
+            _, problem0, data0 = _problem_and_data(mock_or_data)
+            images = residual_realizations(
+                jax.random.PRNGKey(seed), problem0, data0, init.model, init.params,
+                n_realizations).images
+        else:
+            images = mock_or_data.noise_realizations(n_realizations, jax.random.PRNGKey(seed))
     images = np.asarray(images, dtype=float)
     if images.ndim == 2:
         images = images[None]
@@ -347,7 +435,7 @@ def fit_cab(
     if not np.any(ok):
         raise ValueError("no realisation converged: nothing to sample from (see converged)")
     k = int(np.flatnonzero(ok)[0])
-    data_k = make_data(problem, images[k], mock.noise)
+    data_k = _make_data(mock, problem, images[k])
     params_k = {name: v[k] for name, v in result.params.items()}
     post = sample_posterior(setup, problem, data_k, params_k,
                             **_sample_kwargs(setup, params0, opt, seed, sample_options,

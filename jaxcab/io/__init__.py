@@ -1,2 +1,3 @@
-"""Data in and out: lenstronomy keyword conversion (:mod:`jaxcab.io.lenstronomy`) and FITS
-images with their noise maps and PSFs (:mod:`jaxcab.io.fits`, needs astropy)."""
+"""Data in and out: lenstronomy keyword conversion (:mod:`jaxcab.io.lenstronomy`), FITS
+images, noise maps, PSFs and whole observations (:mod:`jaxcab.io.fits`, needs astropy), and
+COOLEST export/import of macromodel fits (:mod:`jaxcab.io.coolest`, needs ``coolest``)."""

@@ -106,7 +106,9 @@ def pixel_scale_from_wcs(
             f"pixel axes (tolerance {rotation_tolerance} rad); only images with pixel axes along "
             "RA/Dec are supported: resample (e.g. drizzle) to a north-up frame first"
         )
-    return float(np.sqrt(abs(np.linalg.det(m))))
+    # 12 significant digits (far below any WCS's accuracy): a scale written from a float
+    # reads back as that float, so a written grid reads back equal (and fits compile once)
+    return float(f"{np.sqrt(abs(np.linalg.det(m))):.12g}")
 
 
 def _keyword(headers, name: str):
@@ -279,3 +281,199 @@ def write_fits_image(
             fits.ImageHDU(kernel, fits.Header({"PSFSUPER": psf.supersampling_factor}), name="PSF")
         )
     fits.HDUList(hdus).writeto(path, overwrite=overwrite)
+
+
+# ------------------------------------------------------------------------------- observations
+#: BUNIT values read as a count rate (case and spaces ignored) and as total counts.
+RATE_UNITS = ("ELECTRONS/S", "ELECTRON/S", "E/S", "E-/S", "COUNTS/S", "COUNT/S", "CPS", "DN/S")
+COUNT_UNITS = ("ELECTRONS", "ELECTRON", "E", "E-", "COUNTS", "COUNT", "DN")
+
+
+def _image_units(header, units: str | None) -> str:
+    """"rate" or "counts" from ``units`` (user) or the header's BUNIT (absent: rate)."""
+    if units is not None:
+        if units not in ("rate", "counts"):
+            raise ValueError(f"units must be None, 'rate' or 'counts', got {units!r}")
+        return units
+    bunit = str(header.get("BUNIT", "ELECTRONS/S")).upper().replace(" ", "")
+    if bunit in RATE_UNITS:
+        return "rate"
+    if bunit in COUNT_UNITS:
+        return "counts"
+    raise ValueError(
+        f"unknown science image unit BUNIT={header.get('BUNIT')!r}: expected a count rate "
+        f"{RATE_UNITS} or counts {COUNT_UNITS}; pass units='rate' or units='counts'"
+    )
+
+
+def _table(hdul: fits.HDUList, name: str, columns: tuple[str, ...]):
+    if name not in hdul:
+        return None
+    data = hdul[name].data
+    if data is None or any(c not in data.names for c in columns):
+        raise ValueError(f"{name} table needs columns {columns}, has "
+                         f"{None if data is None else data.names}")
+    return {c: np.asarray(data[c]) for c in columns}
+
+
+def read_observation(
+    path: str | Path,
+    hdu: int | str = "SCI",
+    *,
+    centre: str | None = "crpix",
+    centre_pixel: tuple[float, float] | None = None,
+    centre_radec: tuple[float, float] | None = None,
+    x_images=None,
+    y_images=None,
+    cutouts=None,
+    cutout_size: int = 40,
+    supersampling: int | None = None,
+    psf_sigma: float | None = None,
+    units: str | None = None,
+    z_lens: float | None = None,
+    z_source: float | None = None,
+    **read_options,
+):
+    """An :class:`~jaxcab.observation.Observation` from a FITS file (see :func:`read_fits_image`
+    for the science image, WCS, exposure time, noise and PSF options).
+
+    - origin: ``centre="crpix"`` (default: where :func:`write_observation` puts the lens),
+      or ``centre_pixel=(row, col)`` / ``centre_radec=(ra, dec)`` (deg), or ``centre=None``
+      (the frame centre);
+    - units: BUNIT a count rate (``RATE_UNITS``, or absent) is used as is; counts
+      (``COUNT_UNITS``) are divided by the exposure time (also the rms map and background
+      rms); anything else raises unless ``units="rate"`` or ``"counts"`` says what it is;
+    - noise: the ``RMS`` (or ``rms_hdu=``/``weight_hdu=``) map if any, and the background rms
+      (``background_rms=``, header ``BKG_RMS``); without a map the background rms is needed;
+      with a map and no background rms, the NoiseModel gets the median finite rms (the map
+      is what the likelihood uses);
+    - PSF: the ``PSF`` extension (or ``psf_hdu=``) -> PixelPSF, else a Gaussian of
+      ``psf_sigma=`` (arcsec) or the header's ``PSFSIGMA`` (with ``PSFTRUNC``);
+    - quasar images: ``x_images``/``y_images`` (arcsec in the chosen frame), else an
+      ``IMAGES`` table (columns ``ROW``, ``COL``: 0-based fractional pixels), else found
+      automatically (:func:`~jaxcab.observation.find_quasar_images`);
+    - cutouts: given, else a ``CUTOUTS`` table (``ROW0``, ``COL0``, ``NY``, ``NX``), else the
+      paper's rule at ``cutout_size``; supersampling: given, header ``SUPERSAM``, or 1;
+      redshifts: given or header ``ZLENS``, ``ZSOURCE``.
+    """
+    from jaxcab.imaging.cutouts import Cutout
+    from jaxcab.imaging.noise import NoiseModel
+    from jaxcab.imaging.psf import GaussianPSF
+    from jaxcab.observation import make_observation
+
+    with fits.open(path) as hdul:
+        names = [h.name for h in hdul]
+        for key, name in (("rms_hdu", "RMS"), ("psf_hdu", "PSF")):
+            if key not in read_options and name in names and not (
+                    key == "rms_hdu" and read_options.get("weight_hdu") is not None):
+                read_options[key] = name
+        images_table = _table(hdul, "IMAGES", ("ROW", "COL"))
+        cutouts_table = _table(hdul, "CUTOUTS", ("ROW0", "COL0", "NY", "NX"))
+        sci_header = hdul[hdu if hdu != "SCI" or "SCI" in hdul else 0].header.copy()
+        primary = hdul[0].header.copy()
+    kind = _image_units(sci_header, units)
+    if centre_pixel is not None or centre_radec is not None:
+        centre = None
+    img = read_fits_image(path, hdu, centre=centre, centre_pixel=centre_pixel,
+                          centre_radec=centre_radec, **read_options)
+    scale = 1.0 / img.exposure_time if kind == "counts" else 1.0
+    data = img.image * scale
+    rms_map = None if img.rms_map is None else img.rms_map * scale
+    bkg = None if img.background_rms is None else img.background_rms * scale
+    if bkg is None:
+        if rms_map is None:
+            raise ValueError(
+                "no noise level: give background_rms= (or a BKG_RMS header keyword) or an rms "
+                "or weight map (rms_hdu=, weight_hdu=)"
+            )
+        bkg = float(np.median(rms_map[np.isfinite(rms_map)]))
+    noise = NoiseModel(bkg, img.exposure_time)
+
+    psf = img.psf
+    if psf is None:
+        sigma = psf_sigma if psf_sigma is not None else _keyword((sci_header, primary),
+                                                                  "PSFSIGMA")
+        if sigma is None:
+            raise ValueError("no PSF: the file has no PSF extension (psf_hdu=) and no PSFSIGMA "
+                             "keyword; give psf_sigma= (arcsec) for a Gaussian PSF")
+        trunc = _keyword((sci_header, primary), "PSFTRUNC")
+        psf = GaussianPSF(float(sigma), 5.0 if trunc is None else float(trunc))
+
+    if (x_images is None) != (y_images is None):
+        raise ValueError("give both x_images and y_images, or neither")
+    if x_images is None and images_table is not None:
+        x_images, y_images = (np.asarray(v, dtype=float) for v in img.grid.pixel_to_arcsec(
+            images_table["ROW"].astype(float), images_table["COL"].astype(float)))
+    if cutouts is None and cutouts_table is not None:
+        cutouts = tuple(Cutout(int(r), int(c), int(h), int(w)) for r, c, h, w in zip(
+            *(cutouts_table[k] for k in ("ROW0", "COL0", "NY", "NX")), strict=True))
+    if supersampling is None:
+        supersampling = int(_keyword((sci_header, primary), "SUPERSAM") or 1)
+    z_lens = z_lens if z_lens is not None else _keyword((sci_header, primary), "ZLENS")
+    z_source = z_source if z_source is not None else _keyword((sci_header, primary), "ZSOURCE")
+    return make_observation(
+        data, img.grid, psf, noise, x_images=x_images, y_images=y_images, cutouts=cutouts,
+        cutout_size=cutout_size, supersampling=supersampling, noise_map=rms_map,
+        z_lens=z_lens, z_source=z_source, name=str(Path(path).name),
+        metadata={"path": str(path), "centre_pixel": img.centre_pixel, "units": kind},
+    )
+
+
+def write_observation(
+    path: str | Path,
+    obs,
+    *,
+    centre_radec: tuple[float, float] = (150.0, 2.0),
+    write_rms: bool | None = None,
+    overwrite: bool = False,
+) -> None:
+    """Write an :class:`~jaxcab.observation.Observation` or a :class:`~jaxcab.mocks.Mock` as an
+    HST-like FITS file (:func:`write_fits_image`: SCI with the origin at CRPIX =
+    ``centre_radec``, EXPTIME and BKG_RMS; RMS; PSF or PSFSIGMA/PSFTRUNC keywords), with
+    SUPERSAM, ZLENS/ZSOURCE, an ``IMAGES`` table (0-based ROW, COL of the quasar images and
+    their RA, DEC) and a ``CUTOUTS`` table. ``write_rms``: write an RMS map. Default: an
+    observation's own map if it has one; none for a mock (its noise is exactly BKG_RMS +
+    EXPTIME, so reading the file back fits as the mock does); ``True``: the observation's
+    :attr:`~jaxcab.observation.Observation.noise_rms`, a mock's ``noise_map``.
+    :func:`read_observation` reads it back."""
+    from jaxcab.imaging.psf import GaussianPSF
+    from jaxcab.mocks.mock import Mock
+    from jaxcab.observation import Observation
+
+    if isinstance(obs, Mock):
+        rms = obs.noise_map if write_rms else None
+        obs = Observation.from_mock(obs, keep_truth=False)
+    elif isinstance(obs, Observation):
+        rms = obs.noise_map if write_rms in (None, True) else None
+        if write_rms and rms is None:
+            rms = obs.noise_rms
+    else:
+        raise ValueError(f"write_observation needs an Observation or a Mock, got "
+                         f"{type(obs).__name__}")
+    extra = {"SUPERSAM": obs.supersampling}
+    if isinstance(obs.psf, GaussianPSF):
+        extra.update(PSFSIGMA=float(obs.psf.sigma), PSFTRUNC=float(obs.psf.truncation))
+    for key, z in (("ZLENS", obs.z_lens), ("ZSOURCE", obs.z_source)):
+        if z is not None:
+            extra[key] = float(z)
+    write_fits_image(
+        path, obs.data, obs.frame, exposure_time=float(obs.noise.t_exp),
+        centre_radec=centre_radec, background_rms=float(obs.noise.sigma_bkg), rms_map=rms,
+        psf=obs.psf if not isinstance(obs.psf, GaussianPSF) else None, header=extra,
+        overwrite=overwrite,
+    )
+    i, j = (np.asarray(v, dtype=float) for v in obs.frame.arcsec_to_pixel(obs.x_images,
+                                                                          obs.y_images))
+    with fits.open(path, mode="update") as hdul:
+        wcs = WCS(hdul["SCI"].header).celestial
+        ra, dec = wcs.pixel_to_world_values(j, i)
+        hdul.append(fits.BinTableHDU.from_columns([
+            fits.Column("ROW", "D", array=i), fits.Column("COL", "D", array=j),
+            fits.Column("RA", "D", unit="deg", array=np.asarray(ra)),
+            fits.Column("DEC", "D", unit="deg", array=np.asarray(dec)),
+        ], name="IMAGES"))
+        c = obs.cutouts
+        hdul.append(fits.BinTableHDU.from_columns([
+            fits.Column(k, "K", array=np.array([getattr(cu, a) for cu in c]))
+            for k, a in (("ROW0", "row0"), ("COL0", "col0"), ("NY", "ny"), ("NX", "nx"))
+        ], name="CUTOUTS"))

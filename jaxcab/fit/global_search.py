@@ -1,0 +1,322 @@
+"""Global search for the macromodel: lens candidates from the quasar image positions alone,
+ranked by the imaging loss, spread into the starts of the full fit.
+
+The full macromodel loss (imaging + image positions, :mod:`jaxcab.fit.optimise`) is
+multimodal: the lens ellipticity/shear orientation, the source position and the source scales
+(shapelet ``beta``, Sérsic ``R``) all have distant local optima, and a BFGS started from a
+generic guess with the quasar images ~0.1" off in the source plane sees a loss dominated by
+the 4 mas image-position term, whose Hessian makes a poor preconditioner. The staged search:
+
+1. :func:`point_source_candidates`: SIE (the EPL at t = 1) + shear from the four measured
+   image positions alone, ``n_candidates`` random starts (q, phi, shear, centre, theta_E),
+   Levenberg-Marquardt on the image-plane residuals
+   ``A_i^-1 (beta_bar - beta_i) / sigma`` (the image-position term of
+   :mod:`jaxcab.likelihood.positions`), all starts vmapped in one compiled call. Four images
+   give 8 constraints, 6 after the free source position, for 7 lens parameters: the exact
+   solutions form a one-dimensional family (the ellipticity-shear degeneracy), and the
+   random starts land at different points of it (weak priors keep it bounded), besides the
+   distinct discrete optima (e.g. the major axis on either side of the images).
+2. :func:`select_candidates`: the candidates whose position chi² is within ``chi2_max`` of the
+   best, ranked by the full loss (their lens, a generic source at the mean ray-shot image
+   position), thinned to distinct lenses.
+3. :func:`spread_starts`: the starts of the full fit, candidate ``k mod n`` with the source
+   scales spread on a log grid (see :func:`jaxcab.fit.optimise.make_starts`).
+
+:func:`search_starts` runs the three; :func:`jaxcab.fit.fit_macromodel` then runs the full
+BFGS from those starts (the preconditioner from the Hessian at the best candidate, whose
+images already map to one source position) and a polish from the best start (the
+preconditioner recomputed there). Why not a swarm: the loss has ~25 parameters, 4 of them
+image positions fixed to ~mas; the point-source stage solves the part of the problem that
+has the distant optima (the lens orientation) for the cost of a few hundred ray shootings,
+and gradients do the rest (``benchmarks/bench_macro_global.py`` compares with lenstronomy's
+PSO).
+"""
+
+# jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
+# ruff: noqa: F722
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from jaxcab.fit.models import MacroModel, macro_params, source_params
+from jaxcab.fit.optimise import _as_batch, _value_and_grad
+from jaxcab.fit.transforms import Ellipticity, amplitude_angle, q_phi_from_ellipticity
+from jaxcab.lensing import jacobian, ray_shoot
+from jaxcab.mass.shear import Shear
+from jaxcab.mass.sie import SIE
+from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
+
+#: prior widths of the point-source stage on the unconstrained ellipticity and the shear
+#: components: they keep the one flat direction bounded (the 4 mas position term is ~1e4
+#: times stiffer across it)
+PS_PRIOR_E, PS_PRIOR_GAMMA = 1.0, 0.3
+#: candidates with q < Q_MIN (outside the EPL series' converged range) or a shear above
+#: GAMMA_MAX are dropped
+Q_MIN, GAMMA_MAX = 0.2, 0.4
+
+
+def check_image_positions(x, y) -> tuple[np.ndarray, np.ndarray]:
+    """The measured image positions as float arrays; ``ValueError`` unless there are exactly
+    four finite ones (a quad) of one shape."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.ndim != 1 or x.shape != y.shape:
+        raise ValueError(f"image positions must be two 1-D arrays of one length, got shapes "
+                         f"{x.shape}, {y.shape}")
+    if x.size != 4:
+        raise ValueError(f"the macromodel fit needs the 4 image positions of a quad, got "
+                         f"{x.size}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ValueError(f"image positions must be finite, got x={x}, y={y}")
+    if np.min(np.hypot(x[:, None] - x[None], y[:, None] - y[None])[np.triu_indices(4, 1)]) \
+            < 1e-6:
+        raise ValueError(f"two image positions coincide: x={x}, y={y}")
+    return x, y
+
+
+def _lens_from_v(v):
+    """SIE (the EPL at t = 1, analytic: cheaper to compile) + shear of the stage-1 vector
+    ``v = [log theta_E, u_e (2), cx, cy, g1, g2]``."""
+    e = Ellipticity().forward(v[1:3])
+    q, phi = q_phi_from_ellipticity(e)
+    gamma, phi_ext = amplitude_angle(v[5:7], 2)
+    return SIE(jnp.exp(v[0]), q, phi, v[3], v[4]) + Shear(gamma, phi_ext)
+
+
+def _residuals(v, args):
+    x, y, sigma = args
+    lens = _lens_from_v(v)
+    bx, by = ray_shoot(lens, x, y)
+    jac = jacobian(lens, x, y)
+    dx, dy = jnp.mean(bx) - bx, jnp.mean(by) - by
+    a, b, c, d = jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], jac[:, 1, 1]
+    det = a * d - b * c
+    ux = (d * dx - c * dy) / det / sigma
+    uy = (-b * dx + a * dy) / det / sigma
+    prior = jnp.concatenate([v[1:3] / PS_PRIOR_E, v[5:7] / PS_PRIOR_GAMMA])
+    return jnp.concatenate([ux, uy, prior])
+
+
+@eqx.filter_jit
+def _ps_fit_batch(v0, x, y, sigma, max_steps: int):
+    solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
+
+    def one(v):
+        sol = optx.least_squares(_residuals, solver, v, (x, y, sigma), max_steps=max_steps,
+                                 throw=False)
+        r = _residuals(sol.value, (x, y, sigma))
+        chi2 = jnp.sum(r[:8] ** 2)
+        return sol.value, jnp.where(jnp.isfinite(chi2), chi2, jnp.inf)
+
+    return jax.vmap(one)(v0)
+
+
+@dataclasses.dataclass(frozen=True)
+class PointSourceCandidates:
+    """Stage-1 lenses: ``theta_E``, ``t``, ``q``, ``phi``, ``gamma_ext``, ``phi_ext``,
+    ``center_x``, ``center_y`` (each ``(n,)``, physical units: arcsec, rad), ``chi2`` (n,)
+    image-position chi² (image plane, ``sigma``), ``beta_x``, ``beta_y`` (n,) the mean
+    source position of the images."""
+
+    theta_E: np.ndarray
+    t: np.ndarray
+    q: np.ndarray
+    phi: np.ndarray
+    gamma_ext: np.ndarray
+    phi_ext: np.ndarray
+    center_x: np.ndarray
+    center_y: np.ndarray
+    chi2: np.ndarray
+    beta_x: np.ndarray
+    beta_y: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.chi2.size
+
+    def features(self) -> np.ndarray:
+        """``(n, 7)`` comparable coordinates (e1, e2, g1, g2 and centre, theta_E / theta_E
+        median) used to tell candidates apart."""
+        r = (1 - self.q) / (1 + self.q)
+        th = np.median(self.theta_E)
+        return np.stack([r * np.cos(2 * self.phi), r * np.sin(2 * self.phi),
+                         self.gamma_ext * np.cos(2 * self.phi_ext),
+                         self.gamma_ext * np.sin(2 * self.phi_ext),
+                         self.center_x / th, self.center_y / th, self.theta_E / th - 1], axis=1)
+
+
+def point_source_candidates(x_images, y_images, *, n_candidates: int = 64,
+                            sigma: float = 0.004, seed: int = 0,
+                            max_steps: int = 200) -> PointSourceCandidates:
+    """Stage 1 (module docstring): SIE (EPL with t = 1) + shear lenses fitted to the image positions
+    (arcsec, ``(4,)``; image-plane rms ``sigma``, arcsec) from ``n_candidates`` random starts:
+    theta_E = the mean image distance from their centroid x U(0.8, 1.2), q ~ U(0.4, 1),
+    phi ~ U(0, pi), shear ~ U(0, 0.15) at a random angle, centre = centroid + N(0, 0.1
+    theta_E) per axis. One compiled, vmapped Levenberg-Marquardt call."""
+    x, y = check_image_positions(x_images, y_images)
+    if n_candidates < 1:
+        raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
+    rng = np.random.default_rng(seed)
+    cx, cy = np.mean(x), np.mean(y)
+    th = np.mean(np.hypot(x - cx, y - cy))
+    n = n_candidates
+    q = rng.uniform(0.4, 1.0, n)
+    phi = rng.uniform(0, np.pi, n)
+    r = (1 - q) / (1 + q)
+    e = np.stack([r * np.cos(2 * phi), r * np.sin(2 * phi)], axis=1)
+    u_e = np.asarray(jax.vmap(Ellipticity().inverse)(jnp.asarray(e)))
+    g, pg = rng.uniform(0, 0.15, n), rng.uniform(0, np.pi, n)
+    v0 = np.column_stack([np.log(th * rng.uniform(0.8, 1.2, n)), u_e,
+                          cx + 0.1 * th * rng.normal(size=n), cy + 0.1 * th * rng.normal(size=n),
+                          g * np.cos(2 * pg), g * np.sin(2 * pg)])
+    v, chi2 = _ps_fit_batch(jnp.asarray(v0), jnp.asarray(x), jnp.asarray(y),
+                            jnp.asarray(sigma, jnp.float64), max_steps)
+    v = np.asarray(v)
+    e = np.asarray(jax.vmap(Ellipticity().forward)(jnp.asarray(v[:, 1:3])))
+    q, phi = (np.asarray(a) for a in q_phi_from_ellipticity(e))
+    gamma, phi_ext = (np.asarray(a) for a in amplitude_angle(v[:, 5:7], 2))
+    # outside the EPL series' converged range or an implausible shear: not a candidate
+    chi2 = np.where((q >= Q_MIN) & (gamma <= GAMMA_MAX), np.asarray(chi2), np.inf)
+    v_ok = np.where(np.isfinite(chi2)[:, None], v, v0)
+    bx, by = jax.vmap(lambda vi: ray_shoot(_lens_from_v(vi), jnp.asarray(x),
+                                           jnp.asarray(y)))(jnp.asarray(v_ok))
+    arrs = dict(theta_E=np.exp(v[:, 0]), q=q, phi=phi, gamma_ext=gamma, phi_ext=phi_ext,
+                center_x=v[:, 3], center_y=v[:, 4], beta_x=np.asarray(jnp.mean(bx, axis=1)),
+                beta_y=np.asarray(jnp.mean(by, axis=1)))
+    return PointSourceCandidates(t=np.ones(n), chi2=chi2, **arrs)
+
+
+def select_candidates(cands: PointSourceCandidates, scores: Float[Array, " n"], n_select: int,
+                      *, chi2_max: float = 25.0, min_distance: float = 0.02) -> np.ndarray:
+    """Indices of up to ``n_select`` candidates: those with a finite ``score`` (the full
+    loss) and a position chi² within ``chi2_max`` of the best, best score first, skipping any
+    within ``min_distance`` (in :meth:`PointSourceCandidates.features`) of one already taken;
+    if too few are distinct, the best remaining are added. At least one index."""
+    scores = np.asarray(scores, dtype=float)
+    ok = np.isfinite(scores) & np.isfinite(cands.chi2)
+    if not np.any(ok):
+        raise ValueError("no point-source lens candidate has a finite loss: check the image "
+                         "positions and the data")
+    ok &= cands.chi2 <= np.min(cands.chi2[ok]) + chi2_max
+    order = [int(i) for i in np.argsort(np.where(ok, scores, np.inf)) if ok[i]]
+    feats = cands.features()
+    taken: list[int] = []
+    for i in order:
+        if len(taken) == n_select:
+            break
+        if all(np.linalg.norm(feats[i] - feats[j]) > min_distance for j in taken):
+            taken.append(i)
+    for i in order:
+        if len(taken) == n_select:
+            break
+        if i not in taken:
+            taken.append(i)
+    return np.asarray(taken)
+
+
+def candidate_params(setup: MacroModel, cands: PointSourceCandidates, i: int, x_images,
+                     y_images, *, R_sersic: float, n_sersic: float = 1.0,
+                     beta_frac: float = 0.5) -> dict:
+    """The full parameter dict of candidate ``i``: its lens (multipoles at 1e-3, see
+    :func:`~jaxcab.fit.models.macro_params`), a round-ish Sérsic (``R_sersic``, ``n_sersic``,
+    q = 0.9) + shapelets (``beta = beta_frac R``) at its mean source position, the measured
+    image positions."""
+    lp = MockLensParams(EPLShearParams(
+        float(cands.theta_E[i]), float(cands.t[i]), float(cands.q[i]), float(cands.phi[i]),
+        float(cands.gamma_ext[i]), float(cands.phi_ext[i]), float(cands.center_x[i]),
+        float(cands.center_y[i])))
+    src = source_params(R_sersic, n_sersic, 0.9, 0.0, float(cands.beta_x[i]),
+                        float(cands.beta_y[i]), beta_frac * R_sersic)
+    return macro_params(lp, src, x_images, y_images, multipoles=setup.multipoles)
+
+
+def spread_starts(space, u_candidates: np.ndarray, n_starts: int, *,
+                  scale_range: tuple[float, float] = (1 / 3, 3.0),
+                  scales=("beta_shapelets", "R_sersic"), seed: int = 0) -> np.ndarray:
+    """``(n_starts, n)`` starts: start ``k`` is candidate ``k mod n_cand`` (unconstrained,
+    ``(n_cand, n)``); starts ``>= 1`` multiply the source ``scales`` by factors on a log grid
+    over ``scale_range`` (one random permutation per scale). Start 0 is candidate 0 as is."""
+    u_candidates = np.atleast_2d(np.asarray(u_candidates, dtype=float))
+    if n_starts < 1:
+        raise ValueError(f"n_starts must be >= 1, got {n_starts}")
+    idx = np.arange(n_starts) % u_candidates.shape[0]
+    starts = u_candidates[idx].copy()
+    if n_starts == 1:
+        return starts
+    rng = np.random.default_rng(seed)
+    sl = space.slices()
+    logs = np.linspace(np.log(scale_range[0]), np.log(scale_range[1]), n_starts - 1)
+    for name in scales:
+        if name in sl:
+            starts[1:, sl[name]] += rng.permutation(logs)[:, None]
+    return starts
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchInfo:
+    """What the staged search did: ``candidates`` (stage 1, all of them), ``unique`` (indices
+    of the distinct finite ones, by position chi²), ``scores`` (their full loss at the
+    generic source), ``selected`` (indices into ``candidates`` of the lenses the starts use,
+    best score first)."""
+
+    candidates: PointSourceCandidates
+    unique: np.ndarray
+    scores: np.ndarray
+    selected: np.ndarray
+
+
+def _unique(cands: PointSourceCandidates, min_distance: float, n_max: int) -> np.ndarray:
+    feats = cands.features()
+    taken: list[int] = []
+    for i in np.argsort(cands.chi2):
+        if not np.isfinite(cands.chi2[i]) or len(taken) == n_max:
+            break
+        if all(np.linalg.norm(feats[i] - feats[j]) > min_distance for j in taken):
+            taken.append(int(i))
+    return np.asarray(taken, dtype=int)
+
+
+def search_starts(setup: MacroModel, problem, data, positions, x_images, y_images, *,
+                  n_starts: int, n_candidates: int = 64, n_scored: int = 16, seed: int = 0,
+                  prior_width: float = 10.0, min_distance: float = 0.02,
+                  scale_range: tuple[float, float] = (1 / 3, 3.0)):
+    """Stages 1-3 of the module docstring: ``(params0, u_starts, info)`` with ``params0``
+    the best-scored candidate (constrained; the preconditioner's centre), ``u_starts``
+    ``(n_starts, n)`` and a :class:`SearchInfo`. Up to ``n_scored`` distinct candidates are
+    scored with the full loss on the first data set (``data``: a
+    :class:`~jaxcab.likelihood.problem.CutoutData`). The generic source: R_sersic = 0.13
+    theta_E (0.2" at theta_E = 1.5"), n = 1, q = 0.9, beta = R / 2."""
+    x, y = check_image_positions(x_images, y_images)
+    cands = point_source_candidates(x, y, n_candidates=n_candidates, seed=seed,
+                                    sigma=float(positions.sigma))
+    uniq = _unique(cands, min_distance, n_scored)
+    if uniq.size == 0:
+        raise ValueError("no lens fits the image positions (every point-source candidate "
+                         "failed): check that they are the four images of one quad")
+    d, var, fixed = _as_batch(data)
+    f0 = None if fixed is None else fixed[0]
+    r_s = 0.13 * float(np.median(cands.theta_E[uniq]))
+    space = setup.space
+    u_all, scores = [], []
+    for i in uniq:
+        u = space.to_unconstrained(candidate_params(setup, cands, int(i), x, y, R_sersic=r_s))
+        loss, _ = _value_and_grad(setup, problem, positions, prior_width, u, u, d[0], var[0],
+                                  f0, data.noise)
+        u_all.append(np.asarray(u))
+        scores.append(float(loss))
+    scores = np.asarray(scores)
+    sub = dataclasses.replace(cands, **{f.name: getattr(cands, f.name)[uniq]
+                                        for f in dataclasses.fields(cands)})
+    pick = select_candidates(sub, scores, min(n_starts, uniq.size), chi2_max=np.inf,
+                             min_distance=0.0)
+    u_sel = np.stack([u_all[k] for k in pick])
+    starts = spread_starts(space, u_sel, n_starts, scale_range=scale_range, seed=seed)
+    params0 = space.to_constrained(jnp.asarray(u_sel[0]))
+    return params0, starts, SearchInfo(cands, uniq, scores, uniq[pick])

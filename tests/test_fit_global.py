@@ -1,0 +1,109 @@
+"""The default macromodel fit (no init: the global search of jaxcab.fit.global_search) finds
+the optimum that a fit started at the truth finds, and rejects bad input.
+
+Two small high-SNR mocks (Sérsic host, so that the source model can be exact; theta_E = 1.5",
+90 x 90 pixels, 16-pixel cutouts, supersampling 1, compact source), a cross and a fold. Per
+mock one compile of the loss gradient and one of the BFGS, shared by the default fit, its
+polish and the fit from the truth (same n_starts); the point-source stage compiles once.
+"""
+
+import numpy as np
+import pytest
+
+import jaxcab  # noqa: F401  (float64)
+from jaxcab.fit import fit_macromodel, macro_params, source_params
+from jaxcab.fit.global_search import (
+    check_image_positions,
+    point_source_candidates,
+    spread_starts,
+)
+from jaxcab.fit.models import MacroModel
+from jaxcab.mocks import make_mock
+
+MOCK_KW = dict(theta_E=1.5, n_pix=90, cutout_size=16, supersampling=1, source="sersic",
+               source_size_scale=0.3)
+FIT_KW = dict(max_steps=300)  # the default n_starts = 8
+
+
+@pytest.fixture(scope="module", params=[("cross", 1), ("fold", 2)], ids=lambda p: f"{p[0]}{p[1]}")
+def fits(request):
+    config, seed = request.param
+    mock = make_mock("baseline", config, 3e3, seed=seed, **MOCK_KW)
+    default = fit_macromodel(mock, **FIT_KW)
+    truth = fit_macromodel(mock, init="truth", **FIT_KW)
+    return mock, default, truth
+
+
+def test_default_fit_finds_the_optimum_of_the_fit_from_the_truth(fits):
+    mock, fit, ref = fits
+    assert np.isfinite(fit.loss) and fit.loss < ref.loss + 1.0, (fit.loss, ref.loss)
+    # the same basin: the flux ratios of the two fits agree far below their spread between
+    # basins (~1, the failure this guards against) ...
+    np.testing.assert_allclose(fit.log_flux_ratios, ref.log_flux_ratios, atol=0.05)
+    # ... and are those of the truth up to noise and the EPL's slope degeneracy
+    np.testing.assert_allclose(fit.log_flux_ratios, mock.truth.log_flux_ratios, atol=0.2)
+    # the search is reported: every start and the polish keep their outcome
+    info = fit.search["info"]
+    assert fit.start_losses.shape == fit.search["polish_losses"].shape == (8,)
+    assert info.selected.size >= 1 and np.all(np.isfinite(info.scores))
+    assert fit.loss == pytest.approx(min(np.nanmin(fit.start_losses),
+                                         np.nanmin(fit.search["polish_losses"])))
+
+
+def test_point_source_stage_reproduces_the_image_positions(fits):
+    mock, _, _ = fits
+    t = mock.truth
+    cands = point_source_candidates(t.x_images, t.y_images, n_candidates=64)
+    ok = np.isfinite(cands.chi2)
+    assert np.sum(ok) >= 16
+    # an SIE + shear fits four exact image positions to far below 4 mas
+    assert np.min(cands.chi2[ok]) < 1e-2
+    assert np.all(cands.q[ok] >= 0.2) and np.all(cands.gamma_ext[ok] <= 0.4)
+    best = int(np.argmin(np.where(ok, cands.chi2, np.inf)))
+    assert abs(cands.theta_E[best] - t.lens_params.macro.theta_E) < 0.15
+
+
+def test_spread_starts_keeps_start_zero_and_spreads_source_scales():
+    space = MacroModel().space
+    u = np.zeros((2, space.size))
+    u[1] += 0.1
+    starts = spread_starts(space, u, 5)
+    sl = space.slices()
+    np.testing.assert_array_equal(starts[0], u[0])
+    np.testing.assert_array_equal(starts[[2, 4]][:, sl["theta_E"]], u[[0, 0]][:, sl["theta_E"]])
+    logs = np.sort(starts[1:, sl["R_sersic"]].ravel() - u[[1, 0, 1, 0], 0])
+    np.testing.assert_allclose(logs, np.linspace(np.log(1 / 3), np.log(3), 4))
+
+
+def _truth_params(mock, **changes):
+    t = mock.truth
+    s = t.source
+    src = source_params(s.R_sersic, s.n_sersic, s.q, s.phi, s.center_x, s.center_y,
+                        0.5 * s.R_sersic)
+    p = macro_params(t.lens_params, src, t.x_images, t.y_images, multipoles=False)
+    p.update(changes)
+    return p
+
+
+def test_bad_input(fits):
+    mock, _, _ = fits
+    t = mock.truth
+    x, y = np.asarray(t.x_images), np.asarray(t.y_images)
+    with pytest.raises(ValueError, match="4 image positions"):
+        fit_macromodel(mock, image_positions=(x[:3], y[:3]))
+    with pytest.raises(ValueError, match="finite"):
+        fit_macromodel(mock, image_positions=(np.r_[x[:3], np.nan], y))
+    with pytest.raises(ValueError, match="coincide"):
+        check_image_positions(np.r_[x[:3], x[0]], np.r_[y[:3], y[0]])
+    with pytest.raises(ValueError, match="4 image positions"):
+        point_source_candidates(x[:2], y[:2])
+    # NaN or inconsistent initial values
+    with pytest.raises(ValueError, match="finite"):
+        fit_macromodel(mock, init=_truth_params(mock, theta_E=np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        fit_macromodel(mock, init=_truth_params(mock, ps_x=x[:3]))
+    with pytest.raises(ValueError, match="missing"):
+        fit_macromodel(mock, init={k: v for k, v in _truth_params(mock).items()
+                                   if k != "t"})
+    with pytest.raises(ValueError, match="init"):
+        fit_macromodel(mock, init="somewhere")
