@@ -1,8 +1,23 @@
-"""The README's main job: a lens overview demo (grows into the full flux-ratio demo)."""
+"""The README's main job: the flux-ratio demo (:func:`run_demo`) and the lens overview
+(:func:`run_lens_demo`).
+
+:func:`run_demo` simulates one small mock of each case (baseline, multipoles, subhalo), fits
+each by EPL + shear (multi-start BFGS, then NUTS for sigma) and by CAB models on ``N_s``
+noise realisations (one vmapped BFGS, then NUTS on one realisation for Sigma_stat), prints
+the table of predicted vs true flux ratios with sigma and delta F, and writes the fit panels
+and flux-ratio corner plots (:mod:`jaxcab.report`). Every step is stored as soon as it is
+done (``<out>/<case>/mock.npz``, ``fit_macro.npz``, ``fit_cab.npz``); ``resume=True`` reuses
+them, so an interrupted run loses nothing finished.
+
+Sizes (:data:`SIZES`): ``"tiny"`` (tests), ``"quick"`` (CI), ``"standard"`` (the default:
+minutes on 2 cores), ``"full"`` (the paper's set-up: 200 x 200 pixels, 40-pixel cutouts,
+real AEGIS hosts, supersampling 3, 30 realisations; tens of minutes to hours on 2 cores).
+"""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +27,102 @@ from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
 from jaxcab.solve import critical_curves_and_caustics, point_in_caustic, solve_lens_equation
+
+#: How the macromodel is started. "truth" (the mock's true lens) while the data-only guess
+#: (``init=None``) can fail on small mocks; set it to None to start from the data only.
+MACRO_INIT: str | None = "truth"
+
+#: the three cases, with the configuration and seed of each demo mock
+CASES = (("baseline", "cross", 1), ("multipoles", "cusp", 2), ("subhalo", "fold", 3))
+
+_SMALL = dict(theta_E=1.5, n_pix=90, supersampling=1, source="sersic", source_size_scale=0.3)
+SIZES: dict[str, dict] = {
+    "tiny": dict(mock=dict(_SMALL, n_pix=80, cutout_size=12), p_min=2000.0, n_realizations=2,
+                 n_starts=1, max_steps=150, nuts=dict(num_warmup=10, num_samples=10,
+                                                     chunk_size=10)),
+    "quick": dict(mock=dict(_SMALL, cutout_size=16), p_min=1000.0, n_realizations=10,
+                  n_starts=2, max_steps=150, nuts=dict(num_warmup=100, num_samples=100,
+                                                       chunk_size=50)),
+    "standard": dict(mock=dict(_SMALL, cutout_size=18), p_min=1000.0, n_realizations=30,
+                     n_starts=4, max_steps=300, nuts=dict(num_warmup=150, num_samples=200,
+                                                          chunk_size=100)),
+    "full": dict(mock=dict(source="real"), p_min=700.0, n_realizations=30, n_starts=8,
+                 max_steps=500, nuts=dict(num_warmup=300, num_samples=500, chunk_size=100)),
+}
+
+
+def demo_mock(case: str, configuration: str, seed: int, size: str = "standard"):
+    """The demo's mock of ``case`` at ``size`` (see :data:`SIZES`)."""
+    from jaxcab.mocks import make_mock
+
+    if size not in SIZES:
+        raise ValueError(f"size must be one of {tuple(SIZES)}, got {size!r}")
+    s = SIZES[size]
+    return make_mock(case, configuration, s["p_min"], seed=seed, **s["mock"])
+
+
+def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
+             cases=CASES, resume: bool = False, macro_init: str | None = None,
+             log: Callable[[str], None] = print) -> dict:
+    """The three-case flux-ratio demo (see the module docstring). ``cases``: ``(case,
+    configuration, seed)`` triples; ``macro_init``: default :data:`MACRO_INIT`. Returns
+    ``{"rows": table rows, "folders": per-case folders, "wall_s": seconds}``."""
+    from jaxcab.mocks import Mock
+    from jaxcab.report import load_fit, run_fit, save_fit, write_report
+
+    if size not in SIZES:
+        raise ValueError(f"size must be one of {tuple(SIZES)}, got {size!r}")
+    macro_init = MACRO_INIT if macro_init is None else macro_init
+    if macro_init == "generic":
+        macro_init = None
+    s = SIZES[size]
+    out = Path(out_dir)
+    t0 = time.perf_counter()
+    n_steps = 3 * len(cases) + 1
+    step = iter(range(1, n_steps + 1))
+    say = lambda msg: log(f"[{next(step)}/{n_steps}] {msg}  ({time.perf_counter() - t0:.0f} s)")  # noqa: E731
+    log(f"jaxcab flux-ratio demo, size {size!r}: {len(cases)} mocks, EPL + shear and CAB "
+        f"({s['n_realizations']} noise realisations), NUTS {s['nuts']['num_warmup']} + "
+        f"{s['nuts']['num_samples']} steps")
+    if macro_init == "truth":
+        log("NOTE: the macromodel fits start at the TRUE lens (init='truth'; set "
+            "jaxcab.demo.MACRO_INIT = None or --macro-init generic to start from the data)")
+    folders = []
+    for case, conf, seed in cases:
+        folder = out / case
+        folders.append(folder)
+        say(f"{case}: simulating a {conf} mock (seed {seed})")
+        if resume and (folder / "mock.npz").is_file():
+            mock = Mock.load(folder / "mock.npz")
+            log("      reused mock.npz")
+        else:
+            mock = demo_mock(case, conf, seed, size)
+            mock.save(folder / "mock.npz")
+        log(f"      {mock.truth.configuration}, SNR_arc = {mock.snr_arc:.0f}, P_min = "
+            f"{mock.p_min:.0f}, cutouts {[c.ny for c in mock.cutouts]} px")
+        common = dict(seed=seed, macro_init=macro_init, nuts=s["nuts"], n_starts=s["n_starts"],
+                      max_steps=s["max_steps"], log=log)
+        say(f"{case}: EPL + shear fit + NUTS")
+        macro_file = folder / "fit_macro.npz"
+        if resume and macro_file.is_file():
+            macro = load_fit(macro_file)[0]
+            log("      reused fit_macro.npz")
+        else:
+            macro, view, info = run_fit(mock, "macro", **common)
+            save_fit(folder, "macro", macro, view, info)
+        say(f"{case}: CAB fits of {s['n_realizations']} realisations + NUTS")
+        if not (resume and (folder / "fit_cab.npz").is_file()):
+            cab, view, info = run_fit(mock, "cab", cab_init=macro,
+                                      n_realizations=s["n_realizations"], **common)
+            save_fit(folder, "cab", cab, view, info)
+        else:
+            log("      reused fit_cab.npz")
+    say("table and figures")
+    rows = write_report(folders, log=log, table_path=out / "flux_ratios.txt")
+    wall = time.perf_counter() - t0
+    log(f"wrote {out}/flux_ratios.txt and per case fit_macro.png, fit_cab.png, "
+        f"flux_ratio_corner.png; total {wall:.0f} s")
+    return {"rows": rows, "folders": folders, "wall_s": wall}
 
 
 def demo_lens():

@@ -1,0 +1,87 @@
+"""Tests of the command line (jaxcab.cli): argument checks, and simulate -> fit (macro, then
+CAB initialised from it) -> report on a tiny mock with a few optimiser steps (numbers not
+meaningful: the plumbing is what is tested)."""
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+
+from jaxcab.cli import build_parser, main
+from jaxcab.fit import CABResult, FitResult
+from jaxcab.mocks import Mock
+from jaxcab.report import load_fit
+
+# the CLI's on-disk XLA cache would outlive the test (and hide compile costs): off here
+os.environ["JAXCAB_NO_COMPILE_CACHE"] = "1"
+
+
+def test_parser_rejects_bad_arguments(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["simulate", "--case", "baseline"])  # no -o
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["fit", "m.npz", "--method", "lbfgs", "-o", "d"])
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["demo", "--quick", "--full"])
+    args = build_parser().parse_args(["demo"])
+    assert args.size == "standard" and args.out == "jaxcab_demo"
+    assert build_parser().parse_args(["demo", "--full"]).size == "full"
+
+
+def test_errors_are_reported_not_raised(tmp_path, capsys):
+    assert main(["fit", str(tmp_path / "none.npz"), "--method", "macro", "-o",
+                 str(tmp_path / "r")]) == 2
+    assert "no mock file" in capsys.readouterr().err
+    assert main(["report", str(tmp_path)]) == 2
+    assert "not a result folder" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    mock_file = d / "m.npz"
+    assert main(["simulate", "--case", "subhalo", "--configuration", "cross", "--p-min",
+                 "2000", "--seed", "1", "--tiny", "-o", str(mock_file)]) == 0
+    out = d / "result"
+    fast = ["--n-starts", "1", "--max-steps", "5"]
+    assert main(["fit", str(mock_file), "--method", "macro", *fast, "-o", str(out)]) == 0
+    assert main(["fit", str(mock_file), "--method", "cab", "--n-realizations", "2", *fast,
+                 "-o", str(out)]) == 0
+    return mock_file, out
+
+
+def test_simulate_fit_report(fitted, capsys):
+    mock_file, out = fitted
+    mock = Mock.load(mock_file)
+    assert mock.case == "subhalo" and mock.truth.subhalo is not None
+    assert Mock.load(out / "mock.npz").seed == mock.seed  # copied next to the fits
+    macro, mview, minfo = load_fit(out / "fit_macro.npz")
+    cab, cview, cinfo = load_fit(out / "fit_cab.npz")
+    assert isinstance(macro, FitResult) and isinstance(cab, CABResult)
+    assert minfo["macro_init"] == "truth" and cinfo["cab_init"] == "macro"
+    assert cab.per_realization.shape == (2, 6) and macro.sigma is None
+    # the CAB start is the stored macromodel: its CAB quantities at the fitted images
+    np.testing.assert_allclose(cab.init["ps_x"], macro.params["ps_x"])
+    assert cview.method == "CAB" and mview.method == "EPL + shear"
+    capsys.readouterr()
+    assert main(["report", str(out), "--table", str(out / "t.txt")]) == 0
+    printed = capsys.readouterr().out
+    lines = (out / "t.txt").read_text().splitlines()
+    assert len(lines) == 2 + 12  # header, rule, 6 pairs x 2 methods
+    assert "F23" in printed and "CAB" in printed
+    text = (out / "flux_ratios.txt").read_text()
+    assert "init='truth'" in text and "no sigma" in text
+    for name in ("fit_macro.png", "fit_cab.png", "flux_ratio_corner.png"):
+        assert (out / name).stat().st_size > 5_000
+    # a folder keeps the fits of one mock
+    other = dataclasses.replace(mock, seed=99).save(out.parent / "other.npz")
+    assert main(["fit", str(other), "--method", "macro", "-o", str(out)]) == 2
+    assert "another mock" in capsys.readouterr().err
+
+
+def test_compilation_cache_can_be_turned_off(monkeypatch):
+    from jaxcab.cli import enable_compilation_cache
+
+    monkeypatch.setenv("JAXCAB_NO_COMPILE_CACHE", "1")
+    assert enable_compilation_cache() is None
