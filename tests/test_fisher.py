@@ -2,7 +2,7 @@
 the small well-constrained mock of tests/test_fit.py (16-px cutouts, compact Sérsic source,
 P_min = 1e4, supersampling 1).
 
-Compiles: one model Jacobian per set-up (CAB, macro) and one log-likelihood (the
+Compiles: one fisher_information per set-up (CAB, macro) and one log-likelihood (the
 finite-difference curvature check).
 """
 
@@ -20,7 +20,7 @@ from jaxcab.fit.fisher import (
     profile_fisher,
 )
 from jaxcab.fit.results import cab_init
-from jaxcab.likelihood import log_likelihood, make_data, make_problem
+from jaxcab.likelihood import ImagePositions, log_likelihood, make_data, make_problem
 from jaxcab.mocks import make_mock
 from jaxcab.stats import ETA, log_flux_ratios
 
@@ -107,6 +107,10 @@ def test_forecast_shapes_and_invariants(cab, macro, mock):
         np.testing.assert_allclose(fc.log_flux_ratios,
                                    log_flux_ratios(mock.truth.point_magnification), atol=1e-8)
     assert "lambda_tan[2]" in cab.parameter_names and "theta_E" in macro.parameter_names
+    # predicted scatter of best fits: the Fisher sigma without noiseless terms (CAB: none;
+    # CAB gauge: no flux-ratio effect), below it with the macro's image-position term
+    np.testing.assert_allclose(cab.sigma_fit_scatter, cab.sigma, rtol=1e-6)
+    assert np.all(macro.sigma_fit_scatter < macro.sigma)
     # a high-SNR quad: percent-level forecasts (measured 0.035-0.065 for both set-ups)
     assert np.all(cab.sigma < 0.2) and np.all(macro.sigma < 0.2)
 
@@ -171,9 +175,11 @@ def test_fisher_is_the_curvature_of_minus_log_likelihood(mock, macro):
     space = setup.space
     v0 = np.asarray(fm._flat(space, params))
 
+    positions = ImagePositions()  # the macro forecast has the fit's image-position term
+
     def nll(v):
-        return -float(log_likelihood(problem, data, *setup.build(space.split(v)))
-                      .log_likelihood)
+        return -float(log_likelihood(problem, data, *setup.build(space.split(v)),
+                                     positions=positions).log_likelihood)
 
     rng = np.random.default_rng(4)
     l0 = nll(v0)
@@ -236,6 +242,10 @@ def test_bad_input(mock):
         fisher_forecast(mock, "truth", "macro", priors={"q": 0.1})
     with pytest.raises(ValueError, match="sigma"):
         fisher_forecast(mock, "truth", "macro", priors={"t": 0.0})
+    with pytest.raises(ValueError, match="positions"):
+        fisher_forecast(mock, "truth", "macro", positions="fit")
+    with pytest.raises(ValueError, match="positions"):
+        fisher_forecast(mock, "truth", "macro", positions=0.004)
     with pytest.raises(ValueError, match="Mock"):
         fisher_forecast(np.zeros((90, 90)), {}, "macro")
     with pytest.raises(ValueError, match="params"):

@@ -14,6 +14,21 @@ expected data variance at the truth), or the square of a given noise map. The de
 zero-residual point ``F`` is then exactly the Hessian of ``-log L`` (the Gauss-Newton terms
 with ``m - d`` vanish).
 
+Compilation: all autodiff (the amplitude solve, ``J``, ``C``, the image-position term,
+``G``) is one ``eqx.filter_jit`` function, :func:`fisher_information` ``(setup, problem,
+data, v, positions)``, compiled once per set-up / problem structure and array shapes and
+cached across calls: new data values (a brightness scan), noise levels or parameter points
+reuse it (:data:`TRACE_COUNT` counts its traces). The static parts of the key are the
+set-up (its signs, ``quasar_source``, ``n_max``) and the problem's frame, cutouts and
+supersampling, so another lens system or cutout placement compiles anew. The algebra after
+it (profiling, gauge, inversion, propagation) is numpy, milliseconds.
+
+The image-position term: the macromodel fits (:func:`~jaxcab.fit_macromodel`) add the
+term of :mod:`jaxcab.likelihood.positions` (4 mas), which pins the point-source positions
+far more tightly than the pixels do (it halves the macro sigma(F_ij) of the test mock), so
+``positions="auto"`` (the default) adds its curvature for the macromodel and nothing for
+CAB (``fit_cab`` has no such term), to forecast what the fits measure.
+
 Parameters: the named, *constrained* parameters of :mod:`jaxcab.fit.models` (the dict a fit
 returns, or the truth), flattened in :class:`~jaxcab.fit.transforms.ParameterSpace` order
 (sorted names; arrays element by element, named ``"lambda_tan[2]"``). Units are those of the
@@ -60,6 +75,7 @@ eigenvalues.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 from collections.abc import Mapping, Sequence
 
@@ -75,6 +91,7 @@ from jaxcab.imaging.noise import variance
 from jaxcab.lensing import magnification
 from jaxcab.likelihood.design import design_matrix, render_cutouts, with_amplitudes
 from jaxcab.likelihood.imaging import log_likelihood
+from jaxcab.likelihood.positions import ImagePositions, image_position_chi2
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem, make_data, make_problem
 from jaxcab.stats import PAIR_LABELS, log_flux_ratios
 
@@ -94,7 +111,9 @@ class Forecast:
     - ``log_flux_ratios`` (6,): F_ij at the parameter point; ``flux_ratio_jacobian`` (6, n): G;
     - ``log_flux_ratio_covariance`` (6, 6) = G F^-1 G^T; ``sigma`` (6,) its root diagonal;
       ``correlation`` (6, 6);
-    - ``condition_number``: of the Jacobi-scaled ``fisher``; ``n_pixels``; ``method``.
+    - ``condition_number``: of the Jacobi-scaled ``fisher``; ``n_pixels``; ``method``;
+    - ``fit_scatter_covariance`` (6, 6): G F^-1 F_pix F^-1 G^T, the predicted covariance of
+      best fits over noise realisations (see :attr:`sigma_fit_scatter`).
     """
 
     fisher: np.ndarray
@@ -109,8 +128,17 @@ class Forecast:
     n_pixels: int
     method: str
     profile_linear: bool
+    fit_scatter_covariance: np.ndarray | None = None
 
     labels: tuple[str, ...] = PAIR_LABELS
+
+    @property
+    def sigma_fit_scatter(self) -> np.ndarray:
+        """(6,) predicted std of best fits over noise realisations: the root diagonal of
+        ``fit_scatter_covariance`` = G F^-1 F_pix F^-1 G^T (F_pix: the pixels' information
+        alone). Below ``sigma`` when the image-position term or priors contribute: they
+        constrain without noise of their own (the macromodel's 4 mas term)."""
+        return np.sqrt(np.diag(self.fit_scatter_covariance))
 
     def parameter_sigma(self) -> dict[str, float]:
         """Marginal 1-sigma of every parameter, by name."""
@@ -209,20 +237,82 @@ def _flat(space: ParameterSpace, params) -> jnp.ndarray:
                             for n in space.names])
 
 
+#: how many times :func:`fisher_information` has been traced (= compiled), per set-up
+#: class name: a scan at fixed shapes must add at most one (tested)
+TRACE_COUNT: collections.Counter = collections.Counter()
+
+
+class FisherParts(eqx.Module):
+    """What :func:`fisher_information` returns (arrays; the algebra after it is numpy).
+
+    ``full`` (n + n_lin, n + n_lin): ``J^T C^-1 J`` of the nonlinear parameters then the
+    linear amplitudes (``amp[k]``); ``positions_hessian`` (n, n): the image-position
+    term's curvature (zeros without it); ``flux_ratio_jacobian`` (6, n): G;
+    ``log_flux_ratios`` (6,);
+    ``amplitudes`` (n_lin,): solved against the data at the parameter point; ``model``
+    (n_cut, H, W): the model cutouts with those amplitudes.
+    """
+
+    full: Float[Array, "m m"]
+    positions_hessian: Float[Array, "n n"]
+    flux_ratio_jacobian: Float[Array, "6 n"]
+    log_flux_ratios: Float[Array, " 6"]
+    amplitudes: Float[Array, " n_lin"]
+    model: Float[Array, "n_cut H W"]
+
+
 @eqx.filter_jit
-def _model_jacobians(setup, problem: CutoutProblem, v, amps, idx):
-    """Model pixels, ``dm/dp`` (P, n) at fixed amplitudes, and the amplitude columns
-    (P, n_lin), on the mask pixels ``idx`` of the flattened cutout stack."""
+def fisher_information(
+    setup: CABModel | MacroModel,
+    problem: CutoutProblem,
+    data: CutoutData,
+    v: Float[Array, " n"],
+    positions: ImagePositions | None = None,
+) -> FisherParts:
+    """The Fisher information of one data set at the flat constrained point ``v`` (n,),
+    compiled once per (set-up, problem, data, positions) structure and shapes: the data
+    values, the noise levels and ``v`` are traced, so a scan over the arc brightness (new
+    data on the same problem) or over parameter points does not recompile.
+
+    The amplitudes are solved against ``data`` (as the likelihood does); ``J`` is taken at
+    fixed amplitudes by forward-mode autodiff over all cutout pixels, the padded ones
+    weighted 0. ``C``: the model-based variance of the solved model, or the data's fixed
+    variance (noise map). ``positions``: the image-position term of the fits, whose exact
+    Hessian (``jax.hessian`` of ``chi²/2``; equal to its Gauss-Newton Fisher information
+    where the images map to one source point, as at the truth) is added.
+    """
+    TRACE_COUNT[type(setup).__name__] += 1
     space = setup.space
+    lens, src, ps = setup.build(space.split(v))
+    amps = log_likelihood(problem, data, lens, src, ps).amplitudes
 
     def pixels(vec):
         lens, src, ps = setup.build(space.split(vec))
         src, ps = with_amplitudes(src, ps, amps)
-        return jnp.ravel(render_cutouts(problem, lens, src, ps))[idx]
+        return jnp.ravel(render_cutouts(problem, lens, src, ps))
 
-    lens, src, ps = setup.build(space.split(v))
-    cols = design_matrix(problem, lens, src, ps).reshape(amps.shape[0], -1)[:, idx]
-    return pixels(v), jax.jacfwd(pixels)(v), cols.T
+    m = pixels(v)
+    jac = jax.jacfwd(pixels)(v)
+    cols = design_matrix(problem, lens, src, ps).reshape(amps.shape[0], -1).T
+    mask = jnp.ravel(problem.mask)
+    if data.fixed_variance is None:
+        var = variance(m, data.noise)
+    else:
+        var = jnp.ravel(data.fixed_variance)
+    w = jnp.where(mask, 1.0 / jnp.where(mask, var, 1.0), 0.0)
+    a = jnp.concatenate([jac, cols], axis=1)
+    full = a.T @ (a * w[:, None])
+    n = space.size
+    h_pos = jnp.zeros((n, n))
+    if positions is not None:
+        def half_chi2(vec):
+            lens, _, ps = setup.build(space.split(vec))
+            return 0.5 * sum(image_position_chi2(lens, ps, positions))
+
+        h_pos = jax.hessian(half_chi2)(v)
+    fr_fn = _log_flux_ratio_fn(setup)
+    return FisherParts(0.5 * (full + full.T), 0.5 * (h_pos + h_pos.T), jax.jacfwd(fr_fn)(v),
+                       fr_fn(v), amps, m.reshape(problem.shape))
 
 
 def cab_scaling_direction(setup: CABModel, params) -> np.ndarray:
@@ -270,6 +360,13 @@ def _problem_and_data(mock_or_data):
         problem = make_problem(m.frame, m.cutouts, m.psf, m.supersampling)
         # the expected data: the noiseless model (the forecast does not depend on a draw)
         return m, problem, make_data(problem, m.model, m.noise)
+    from jaxcab.observation import Observation
+
+    if isinstance(mock_or_data, Observation):
+        from jaxcab.fit.results import _problem_and_data as fit_problem_and_data
+
+        # the observed data (no noiseless model exists); its rms map if it has one
+        return fit_problem_and_data(mock_or_data)
     if (isinstance(mock_or_data, tuple) and len(mock_or_data) == 2
             and isinstance(mock_or_data[0], CutoutProblem)
             and isinstance(mock_or_data[1], CutoutData)):
@@ -277,7 +374,8 @@ def _problem_and_data(mock_or_data):
         if data.batched:
             raise ValueError("fisher_forecast needs one data set, not a batch of realisations")
         return None, problem, data
-    raise ValueError("mock_or_data must be a jaxcab Mock or a (CutoutProblem, CutoutData) "
+    raise ValueError("mock_or_data must be a jaxcab Mock, an Observation or a "
+                     "(CutoutProblem, CutoutData) "
                      f"pair, got {type(mock_or_data).__name__}")
 
 
@@ -343,6 +441,19 @@ def _prior_diagonal(priors, space: ParameterSpace) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------ entry point
+def _positions(positions, setup) -> ImagePositions | None:
+    if isinstance(positions, str):
+        if positions != "auto":
+            raise ValueError(f"positions must be 'auto', None or an ImagePositions, got "
+                             f"{positions!r}")
+        # as the fits: fit_macromodel has the image-position term (4 mas), fit_cab none
+        return ImagePositions() if isinstance(setup, MacroModel) else None
+    if positions is not None and not isinstance(positions, ImagePositions):
+        raise ValueError(f"positions must be 'auto', None or an ImagePositions, got "
+                         f"{type(positions).__name__}")
+    return positions
+
+
 def fisher_forecast(
     mock_or_data,
     params="truth",
@@ -352,6 +463,7 @@ def fisher_forecast(
     profile_linear: bool = True,
     cab_gauge: bool = True,
     priors: Mapping[str, float | Float[Array, ...]] | None = None,
+    positions: ImagePositions | str | None = "auto",
     cond_max: float = DEFAULT_COND_MAX,
 ) -> Forecast:
     """Fisher forecast of the six log flux ratios (see the module docstring).
@@ -367,35 +479,35 @@ def fisher_forecast(
     mock's true source position). ``profile_linear``: profile the linear amplitudes out
     (default) or keep them as parameters. ``priors``: ``{name: sigma}`` Gaussian priors
     (constrained units; scalar or the parameter's shape). ``cab_gauge``: fix the CAB's exact
-    scaling degeneracy (module docstring; ignored for the macromodel). ``cond_max``: see
-    :func:`invert_fisher`. The amplitudes are solved against the data at ``params``.
+    scaling degeneracy (module docstring; ignored for the macromodel). ``positions``: the
+    image-position term (:class:`~jaxcab.likelihood.positions.ImagePositions`), None, or
+    ``"auto"``: as the fits (the macromodel's 4 mas term of :func:`~jaxcab.fit_macromodel`;
+    none for CAB, as :func:`~jaxcab.fit_cab`). ``cond_max``: see :func:`invert_fisher`.
+    The amplitudes are solved against the data at ``params``. The derivatives are one
+    compiled call, :func:`fisher_information`, reused across calls at the same shapes.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     mock, problem, data = _problem_and_data(mock_or_data)
     setup, params = _setup_and_params(mock, params, method, model)
+    positions = _positions(positions, setup)
     space = setup.space
     names = _element_names(space)
     v = _flat(space, params)
-
-    res = log_likelihood(problem, data, *setup.build(params))
-    amps = jnp.asarray(res.amplitudes)
-    idx = np.flatnonzero(np.asarray(problem.mask).ravel())
-    m, jac, cols = (np.asarray(a) for a in _model_jacobians(setup, problem, v, amps, idx))
-    if data.fixed_variance is None:
-        var = np.asarray(variance(m, data.noise))
-    else:
-        var = np.asarray(data.fixed_variance).ravel()[idx]
+    parts = jax.tree_util.tree_map(np.asarray,
+                                   fisher_information(setup, problem, data, v, positions))
 
     n = space.size
-    amp_names = tuple(f"amp[{k}]" for k in range(cols.shape[1]))
-    full = gaussian_fisher(np.concatenate([jac, cols], axis=1), var)
-    full[:n, :n] += np.diag(_prior_diagonal(priors, space))
+    pixels = np.asarray(parts.full)
+    amp_names = tuple(f"amp[{k}]" for k in range(pixels.shape[0] - n))
+    full = pixels.copy()
+    full[:n, :n] += parts.positions_hessian + np.diag(_prior_diagonal(priors, space))
     if profile_linear:
         fisher = profile_fisher(full, n, names + amp_names, cond_max=cond_max)
+        noise_info = profile_fisher(pixels, n, names + amp_names, cond_max=cond_max)
         all_names = names
     else:
-        fisher, all_names = full, names + amp_names
+        fisher, noise_info, all_names = full, pixels, names + amp_names
     if cab_gauge and isinstance(setup, CABModel):
         t = cab_scaling_direction(setup, params)
         if not profile_linear:
@@ -406,16 +518,19 @@ def fisher_forecast(
         fisher = _add_direction(fisher, t)
     cov, cond = invert_fisher(fisher, all_names, cond_max=cond_max)
 
-    fr_fn = _log_flux_ratio_fn(setup)
-    fr = np.asarray(fr_fn(v))
     g = np.zeros((6, len(all_names)))
-    g[:, :n] = np.asarray(jax.jacfwd(fr_fn)(v))
+    g[:, :n] = parts.flux_ratio_jacobian
     fr_cov = g @ cov @ g.T
     fr_cov = 0.5 * (fr_cov + fr_cov.T)
     sigma = np.sqrt(np.diag(fr_cov))
+    # best fits to noise realisations scatter as F^-1 F_pix F^-1: the position term and
+    # the priors add curvature but no noise (sandwich covariance)
+    scatter = g @ cov @ noise_info @ cov @ g.T
     return Forecast(
-        fisher=fisher, covariance=cov, parameter_names=all_names, log_flux_ratios=fr,
-        flux_ratio_jacobian=g, log_flux_ratio_covariance=fr_cov, sigma=sigma,
+        fisher=fisher, covariance=cov, parameter_names=all_names,
+        log_flux_ratios=parts.log_flux_ratios, flux_ratio_jacobian=g,
+        log_flux_ratio_covariance=fr_cov, sigma=sigma,
         correlation=fr_cov / np.outer(sigma, sigma), condition_number=cond,
-        n_pixels=int(idx.size), method=method, profile_linear=profile_linear,
+        n_pixels=int(problem.n_pixels), method=method, profile_linear=profile_linear,
+        fit_scatter_covariance=0.5 * (scatter + scatter.T),
     )
