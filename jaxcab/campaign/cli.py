@@ -1,0 +1,94 @@
+"""``jaxcab campaign run | status | report``: the campaign sub-commands.
+
+Wire them into a parser with :func:`add_campaign_parser` and dispatch with
+:func:`run_campaign_command` (``args.campaign_command`` is set)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``campaign {run,status,report}`` to an ``argparse`` sub-parser set; the handler is
+    stored as ``func`` on the parsed namespace (call ``args.func(args)``)."""
+    p = subparsers.add_parser("campaign", help="run, inspect and report mock campaigns (Dask)")
+    sub = p.add_subparsers(dest="campaign_command", required=True)
+    run = sub.add_parser("run", help="run (or resume) the tasks of a TOML spec")
+    run.add_argument("spec", help="campaign spec (TOML)")
+    run.add_argument("--out", default=None,
+                     help="campaign folder (default: campaigns/<spec name>)")
+    run.add_argument("--workers", type=int, default=None,
+                     help="worker processes of the LocalCluster (default: cores / threads)")
+    run.add_argument("--threads-per-worker", type=int, default=1,
+                     help="threads per worker (XLA intra-op threads too; default 1)")
+    run.add_argument("--scheduler", default=None,
+                     help="address of a running Dask scheduler to use instead of a "
+                          "LocalCluster (e.g. tcp://host:8786)")
+    run.add_argument("--no-retry-failed", action="store_true",
+                     help="leave tasks with a failure record alone")
+    run.add_argument("--report", action="store_true", help="write the report at the end")
+    run.set_defaults(func=cmd_run)
+    st = sub.add_parser("status", help="counts of done / failed / pending tasks")
+    st.add_argument("dir", help="campaign folder")
+    st.add_argument("--failures", action="store_true", help="list the failed tasks' errors")
+    st.set_defaults(func=cmd_status)
+    rep = sub.add_parser("report", help="histograms, false-positive and systematics tables")
+    rep.add_argument("dir", help="campaign folder")
+    rep.add_argument("--out", default=None, help="report folder (default: DIR/report)")
+    rep.set_defaults(func=cmd_report)
+    return p
+
+
+def cmd_run(args) -> int:
+    from jaxcab.campaign.runner import default_threads, run_campaign
+    from jaxcab.campaign.spec import load_spec
+
+    spec = load_spec(args.spec)
+    out = Path(args.out) if args.out else Path("campaigns") / spec.name
+    tpw = args.threads_per_worker
+    workers = args.workers or max(1, default_threads() // tpw)
+    client = None
+    if args.scheduler:
+        from dask.distributed import Client
+
+        client = Client(args.scheduler)
+    try:
+        summary = run_campaign(spec, out, client=client, n_workers=workers,
+                               threads_per_worker=tpw, retry_failed=not args.no_retry_failed)
+    except KeyboardInterrupt:
+        print(f"interrupted: finished tasks are in {out}; rerun the same command to resume")
+        return 130
+    finally:
+        if client is not None:
+            client.close()
+    if args.report:
+        from jaxcab.campaign.report import write_report
+
+        print(f"report: {write_report(out)}")
+    return 0 if summary.failed == 0 else 1
+
+
+def cmd_status(args) -> int:
+    from jaxcab.campaign.store import Store
+
+    store = Store(args.dir)
+    s = store.status()
+    print(f"{store.name}: {s['done']}/{s['total']} done, {s['failed']} failed, "
+          f"{s['pending']} pending")
+    groups = dict.fromkeys(t.group for t in store.tasks)
+    for g in groups:
+        gs = store.status({t.id for t in store.tasks if t.group == g})
+        print(f"  {g}: {gs['done']}/{gs['total']} done, {gs['failed']} failed")
+    if args.failures:
+        for tid in sorted(store.failed_ids()):
+            print(f"  FAILED {tid}: {store.failure(tid)['error'][:300]}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from jaxcab.campaign.report import write_report
+
+    path = write_report(args.dir, args.out)
+    print(f"report written to {path}")
+    return 0

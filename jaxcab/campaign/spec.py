@@ -1,0 +1,225 @@
+"""Campaign specs: a TOML file -> a list of :class:`Task` with deterministic ids.
+
+A spec holds a name, campaign-wide ``[mock]`` (overrides of
+:func:`~jaxcab.mocks.make_mock`) and ``[fit]`` defaults, and one or more ``[[group]]``
+tables, each a mock suite (:func:`~jaxcab.mocks.suite_specs`) with its own ``mock`` / ``fit``
+overrides (a row of Table sys_uncert, say)::
+
+    name = "high_snr"
+
+    [mock]                 # every mock
+    supersampling = 1
+
+    [fit]                  # every task
+    methods = ["cab"]
+    n_realizations = 4
+
+    [[group]]
+    label = "2.0-80-50-baseline"
+    suite = "high_snr"     # or "paper27" (then ``cases = [...]`` may pick some of its cases)
+    n = 100
+    seed = 0
+    case = "baseline"
+    [group.mock]
+    cutout_size = 40
+
+A task id is ``<label>-<mock name>-<hash>``, the hash over the mock spec and the fit options:
+the same spec always gives the same ids, and changing a fit option gives new tasks (the old
+results stay in the store, the report only reads the current ones).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from jaxcab.fit.results import MODELS
+from jaxcab.mocks.make import CASES
+from jaxcab.mocks.suites import PAPER27_CASES, SUITES, MockSpec, suite_specs
+
+METHODS = (*MODELS, "cab")
+"""Fit methods a task can run: the two macromodels of :func:`~jaxcab.fit.fit_macromodel`
+and ``"cab"`` (:func:`~jaxcab.fit.fit_cab`)."""
+
+FIT_DEFAULTS: dict[str, Any] = dict(
+    methods=list(METHODS),
+    n_realizations=30,      # CAB noise realisations (vmapped in one call)
+    max_steps=500,          # BFGS steps, macromodel and CAB
+    macro_starts=8,
+    cab_starts=1,
+    macro_init="truth",     # "truth" (true lens, multipoles dropped for EPL+shear) | "generic"
+    cab_init="truth",       # "truth" or one of MODELS (init from that macro fit)
+    sample=False,           # NUTS for the sigmas (paper); False: Fisher / realisation scatter
+    sample_options={},
+    sigma_s=0.030,          # CAB systematic budget (paper Table sys_uncert, baseline)
+    pcc=0.24,               # c² / sigma_s²
+    max_retries=1,          # reruns of a task whose worker process died
+)
+"""Fit options of a task (``[fit]`` / ``[group.fit]``)."""
+
+_GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit"}
+_TOP_KEYS = {"name", "description", "mock", "fit", "group"}
+_LABEL = re.compile(r"^[A-Za-z0-9_.+-]+$")
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One (mock, fits) unit of work. ``mock``: the :class:`~jaxcab.mocks.MockSpec`;
+    ``fit``: the options of :data:`FIT_DEFAULTS`; ``group``: its group label."""
+
+    id: str
+    group: str
+    mock: MockSpec
+    fit: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        m = self.mock
+        return {"id": self.id, "group": self.group, "fit": self.fit,
+                "mock": {"case": m.case, "configuration": m.configuration, "p_min": m.p_min,
+                         "seed": m.seed, "source": m.source,
+                         "overrides": [list(kv) for kv in m.overrides]}}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Task:
+        m = d["mock"]
+        spec = MockSpec(m["case"], m["configuration"], float(m["p_min"]), int(m["seed"]),
+                        m["source"], tuple((k, v) for k, v in m["overrides"]))
+        return cls(d["id"], d["group"], spec, dict(d["fit"]))
+
+
+@dataclasses.dataclass(frozen=True)
+class CampaignSpec:
+    """A parsed spec: ``name``, ``tasks`` (in spec order) and the raw ``source`` text."""
+
+    name: str
+    tasks: tuple[Task, ...]
+    source: str
+    description: str = ""
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(t.group for t in self.tasks))
+
+
+def _check_keys(table: dict, allowed: set, where: str) -> None:
+    bad = sorted(set(table) - allowed)
+    if bad:
+        raise ValueError(f"{where}: unknown key(s) {bad}; allowed: {sorted(allowed)}")
+
+
+def _check_fit(fit: dict, where: str) -> dict:
+    _check_keys(fit, set(FIT_DEFAULTS), f"{where} [fit]")
+    out = {**FIT_DEFAULTS, **fit}
+    methods = out["methods"]
+    if (not isinstance(methods, list) or not methods
+            or any(m not in METHODS for m in methods) or len(set(methods)) != len(methods)):
+        raise ValueError(f"{where}: fit.methods must be a non-empty list of distinct names "
+                         f"from {METHODS}, got {methods!r}")
+    out["methods"] = [m for m in METHODS if m in methods]
+    for key in ("n_realizations", "max_steps", "macro_starts", "cab_starts"):
+        v = out[key]
+        if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+            raise ValueError(f"{where}: fit.{key} must be an integer >= 1, got {v!r}")
+    if not (isinstance(out["max_retries"], int) and out["max_retries"] >= 0):
+        raise ValueError(f"{where}: fit.max_retries must be an integer >= 0, "
+                         f"got {out['max_retries']!r}")
+    if out["cab_init"] not in ("truth", *MODELS):
+        raise ValueError(f"{where}: fit.cab_init must be 'truth' or one of {MODELS}, "
+                         f"got {out['cab_init']!r}")
+    if "cab" in out["methods"] and out["cab_init"] in MODELS \
+            and out["cab_init"] not in out["methods"]:
+        raise ValueError(f"{where}: fit.cab_init = {out['cab_init']!r} needs that macromodel "
+                         f"in fit.methods")
+    if out["macro_init"] not in ("truth", "generic"):
+        raise ValueError(f"{where}: fit.macro_init must be 'truth' or 'generic', "
+                         f"got {out['macro_init']!r}")
+    if not isinstance(out["sample"], bool):
+        raise ValueError(f"{where}: fit.sample must be true or false, got {out['sample']!r}")
+    if not isinstance(out["sample_options"], dict):
+        raise ValueError(f"{where}: fit.sample_options must be a table")
+    for key in ("sigma_s", "pcc"):
+        v = out[key]
+        if not (isinstance(v, int | float) and 0 <= v and (key == "sigma_s" or v <= 1)):
+            raise ValueError(f"{where}: fit.{key} must be a number >= 0 (pcc <= 1), got {v!r}")
+    return out
+
+
+def _check_mock(mock: dict, where: str) -> dict:
+    if not isinstance(mock, dict):
+        raise ValueError(f"{where}: mock must be a table")
+    return dict(mock)
+
+
+def _task_id(label: str, spec: MockSpec, fit: dict) -> str:
+    payload = json.dumps({"mock": dataclasses.asdict(spec), "fit": fit}, sort_keys=True,
+                         default=str)
+    digest = hashlib.sha256(payload.encode()).hexdigest()[:10]
+    return f"{label}-{spec.name}-{digest}"
+
+
+def parse_spec(text: str) -> CampaignSpec:
+    """Parse the TOML text of a spec (see the module docstring); ``ValueError`` on bad input."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"the spec is not valid TOML: {err}") from err
+    _check_keys(raw, _TOP_KEYS, "spec")
+    name = raw.get("name")
+    if not (isinstance(name, str) and _LABEL.match(name)):
+        raise ValueError(f"spec: name must be a string of letters, digits, '_.+-', got {name!r}")
+    top_mock = _check_mock(raw.get("mock", {}), "spec")
+    top_fit = raw.get("fit", {})
+    groups = raw.get("group")
+    if not isinstance(groups, list) or not groups:
+        raise ValueError("spec: needs at least one [[group]] table")
+    tasks: list[Task] = []
+    labels: set[str] = set()
+    for k, g in enumerate(groups):
+        where = f"group {k}"
+        _check_keys(g, _GROUP_KEYS, where)
+        label = g.get("label", f"g{k}")
+        if not (isinstance(label, str) and _LABEL.match(label)) or label in labels:
+            raise ValueError(f"{where}: label must be a unique string of letters, digits, "
+                             f"'_.+-', got {label!r}")
+        labels.add(label)
+        suite = g.get("suite", "high_snr")
+        if suite not in SUITES:
+            raise ValueError(f"{where}: suite must be one of {SUITES}, got {suite!r}")
+        case = g.get("case", "baseline")
+        if suite == "high_snr" and case not in CASES:
+            raise ValueError(f"{where}: case must be one of {CASES}, got {case!r}")
+        mock = {**top_mock, **_check_mock(g.get("mock", {}), where)}
+        # keys beyond DEFAULTS are lens-prior overrides (Table tab:mock_params): make_mock checks
+        source = mock.pop("source", None)
+        fit = _check_fit({**top_fit, **g.get("fit", {})}, where)
+        kw = {"case": case} if suite == "high_snr" else {}
+        specs = suite_specs(suite, int(g.get("seed", 0)), g.get("n"), **kw, **mock)
+        cases = g.get("cases")
+        if cases is not None:
+            if suite != "paper27" or not isinstance(cases, list) or not cases \
+                    or any(c not in PAPER27_CASES for c in cases):
+                raise ValueError(f"{where}: cases (paper27 suite only) must be a non-empty "
+                                 f"list from {PAPER27_CASES}, got {cases!r}")
+            specs = [s for s in specs if s.case in cases]
+        if source is not None:
+            if source not in ("real", "sersic"):
+                raise ValueError(f"{where}: mock.source must be 'real' or 'sersic'")
+            specs = [dataclasses.replace(s, source=source) for s in specs]
+        tasks += [Task(_task_id(label, s, fit), label, s, fit) for s in specs]
+    ids = [t.id for t in tasks]
+    if len(set(ids)) != len(ids):
+        raise ValueError("spec: two tasks have the same id (a group repeated?)")
+    return CampaignSpec(name, tuple(tasks), text, str(raw.get("description", "")))
+
+
+def load_spec(path: str | Path) -> CampaignSpec:
+    """Read and parse a TOML spec file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no spec file at {path}")
+    return parse_spec(path.read_text())

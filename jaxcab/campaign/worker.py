@@ -1,0 +1,148 @@
+"""The task function run on a Dask worker: build the mock, run the fits, return plain numbers.
+
+:func:`run_task` takes a task as a plain dict (:meth:`~jaxcab.campaign.spec.Task.to_dict`) and
+returns a JSON-ready dict (lists and floats only), the record that the store keeps:
+
+- provenance: ``id``, ``group``, ``case``, ``configuration`` (drawn) and
+  ``requested_configuration``, ``seed``, ``p_min`` (achieved) and ``p_min_target``, ``snr_arc``,
+  the instrument ``settings`` (cutout size, PSF, pixel size, supersampling, ...);
+- truth: ``F_true`` (6,) smooth-lens log flux ratios (what a smooth model should predict),
+  ``F_obs`` (6,) with the subhalo, the EPL ``t``, ``gamma_ext``, ``q``, multipole ``a4``;
+- ``fits[method]`` for each method: ``F_pred`` (6,), ``cov`` (6, 6) or None, ``sigma`` (6,) or
+  None, ``sigma_kind``, ``converged``, timings; CAB also ``n_converged``,
+  ``n_realizations``, ``per_realization`` (N_s, 6), ``init``;
+- ``timings``: ``mock_s``, ``total_s``, per fit ``time_s``.
+
+Uncertainties. ``sample = true``: the paper's (NUTS; macromodel sigma = half-width of the
+central 50% interval, CAB Sigma_stat + Sigma_sys). ``sample = false`` (cheap): macromodel
+covariance = Fisher (Laplace) forecast at the best fit (:func:`jaxcab.fit.fisher
+.fisher_forecast`, the mock's noiseless model as expected data); CAB Sigma_stat = the
+empirical covariance of the converged realisations / their number (the standard error of
+their mean; the paper's Sigma_MCMC / N_s counterpart) + Sigma_sys(sigma_s, c) of the spec.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback as _tb
+
+import numpy as np
+
+from jaxcab.campaign.spec import Task
+
+
+def _fisher_cov(mock, fit) -> tuple[list | None, str]:
+    from jaxcab.fit.fisher import fisher_forecast
+
+    try:
+        fc = fisher_forecast(mock, fit, "macro")
+    except (ValueError, np.linalg.LinAlgError) as err:
+        return None, f"none ({type(err).__name__}: {err})"
+    return fc.log_flux_ratio_covariance.tolist(), "fisher"
+
+
+def _sigma(cov, sigma=None):
+    if sigma is not None:
+        return np.asarray(sigma).tolist()
+    if cov is None:
+        return None
+    return np.sqrt(np.clip(np.diag(np.asarray(cov)), 0, None)).tolist()
+
+
+def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
+    from jaxcab.fit.results import fit_macromodel
+
+    t0 = time.perf_counter()
+    init = "truth" if fit["macro_init"] == "truth" else None
+    r = fit_macromodel(mock, model, seed, init=init, n_starts=fit["macro_starts"],
+                       max_steps=fit["max_steps"], sample=fit["sample"],
+                       sample_options=fit["sample_options"] or None)
+    if fit["sample"]:
+        cov, kind, sigma = r.covariance.tolist(), "nuts_half_width_50", r.sigma
+    else:
+        cov, kind = _fisher_cov(mock, r)
+        sigma = None
+    out = {"F_pred": r.log_flux_ratios.tolist(), "cov": cov, "sigma": _sigma(cov, sigma),
+           "sigma_kind": kind, "converged": bool(r.converged), "loss": float(r.loss),
+           "derived": r.derived, "compile_s": r.compile_s, "run_s": r.run_s,
+           "time_s": time.perf_counter() - t0}
+    return out, r
+
+
+def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
+    from jaxcab.fit.results import fit_cab
+    from jaxcab.stats import systematic_covariance_matrix
+
+    sigma_s = float(fit["sigma_s"])
+    c = float(np.sqrt(fit["pcc"])) * sigma_s
+    t0 = time.perf_counter()
+    r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
+                max_steps=fit["max_steps"], sample=fit["sample"],
+                sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c)
+    ok = np.asarray(r.converged)
+    if fit["sample"]:
+        cov, kind = r.covariance.tolist(), f"nuts_{r.stat_kind}+sys"
+    elif ok.sum() >= 2:
+        stat = np.cov(r.per_realization[ok], rowvar=False) / ok.sum()
+        cov, kind = (stat + systematic_covariance_matrix(sigma_s, c)).tolist(), "empirical+sys"
+    else:
+        cov, kind = None, "none (fewer than 2 converged realisations)"
+    return {"F_pred": r.log_flux_ratios.tolist(), "cov": cov, "sigma": _sigma(cov),
+            "sigma_kind": kind, "converged": bool(ok.any()), "n_converged": int(ok.sum()),
+            "n_realizations": int(ok.size), "per_realization": r.per_realization.tolist(),
+            "init": init_name, "compile_s": r.compile_s, "run_s": r.run_s,
+            "time_s": time.perf_counter() - t0}
+
+
+def _truth_record(mock) -> dict:
+    t = mock.truth
+    m = t.lens_params.macro
+    mp = t.lens_params.multipoles
+    keys = ("theta_E", "n_pix", "pixel_scale", "psf_sigma", "cutout_size", "supersampling",
+            "source_size_scale", "source")
+    return {
+        "configuration": t.configuration, "p_min": float(mock.p_min),
+        "snr_arc": float(mock.snr_arc), "p_tot": np.asarray(t.p_tot).tolist(),
+        "F_true": np.asarray(t.log_flux_ratios).tolist(),
+        "F_obs": np.asarray(t.observed_log_flux_ratios).tolist(),
+        "t": float(m.t), "q": float(m.q), "gamma_ext": float(m.gamma_ext),
+        "a4": None if mp is None else float(mp.a4),
+        "has_subhalo": t.subhalo is not None,
+        "settings": {k: mock.settings.get(k) for k in keys},
+    }
+
+
+def run_task(task: dict) -> dict:
+    """Run one task (a :meth:`Task.to_dict` dict); see the module docstring for the record.
+    The methods run in the order of :data:`~jaxcab.campaign.spec.METHODS` (macromodels first,
+    so that CAB can start from one of them)."""
+    import jaxcab  # noqa: F401  (float64)
+    from jaxcab.cli import enable_compilation_cache
+
+    enable_compilation_cache()  # the workers share compiled fits of the same shapes
+
+    t_start = time.perf_counter()
+    tk = Task.from_dict(task)
+    fit = tk.fit
+    mock = tk.mock.build()
+    mock_s = time.perf_counter() - t_start
+    out = {"id": tk.id, "group": tk.group, "case": tk.mock.case, "seed": tk.mock.seed,
+           "requested_configuration": tk.mock.configuration,
+           "p_min_target": float(tk.mock.p_min), **_truth_record(mock), "fits": {}}
+    macro = {}
+    for method in fit["methods"]:
+        if method == "cab":
+            init = "truth" if fit["cab_init"] == "truth" else macro[fit["cab_init"]]
+            out["fits"]["cab"] = _cab(mock, init, fit["cab_init"], tk.mock.seed, fit)
+        else:
+            out["fits"][method], macro[method] = _macro(mock, method, tk.mock.seed, fit)
+    out["timings"] = {"mock_s": mock_s, "total_s": time.perf_counter() - t_start}
+    return out
+
+
+def format_exception(err: BaseException, tb=None) -> tuple[str, str]:
+    """``(one-line error, full traceback text)`` of an exception (``tb``: a traceback object
+    as Dask's ``future.traceback()`` gives, default the exception's own)."""
+    tb = err.__traceback__ if tb is None else tb
+    text = "".join(_tb.format_exception(type(err), err, tb))
+    return f"{type(err).__name__}: {err}", text
