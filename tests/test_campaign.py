@@ -163,6 +163,7 @@ def test_campaign_survives_failures_lost_workers_and_interruption(tmp_path):
 
 
 # ---------------------------------------------------------------- a real tiny campaign
+@pytest.mark.slow
 def test_real_campaign_on_a_tiny_mock_and_its_report(tmp_path, capsys):
     # one worker, one task: every compile is paid once (the 2-worker runs are tested above)
     spec_path = tmp_path / "tiny.toml"

@@ -51,6 +51,7 @@ def fitted(tmp_path_factory):
     return mock_file, out
 
 
+@pytest.mark.slow
 def test_simulate_fit_report(fitted, capsys):
     mock_file, out = fitted
     mock = Mock.load(mock_file)

@@ -236,3 +236,29 @@ def test_bad_input(mock):
         bad = dict(params)
         bad["ps_x"] = bad["ps_x"].at[0].set(jnp.nan)
         setup.space.to_unconstrained(bad)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known issue: NUTS on the macromodel posterior adapts a "
+                   "step size ~1e-3-5e-2 with many divergences (CAB mixes at ~0.07); not solved")
+def test_macro_nuts_mixes_when_the_guess_is_far_from_the_optimum(mock):
+    """The sampler's regulariser is centred on the best fit, not on the (possibly far) guess:
+    a guess with the source scales off by e^2 must not drag the posterior off the optimum."""
+    from jaxcab.fit.models import macro_params
+
+    t = mock.truth
+    s = t.source
+    far = source_params(2.0 * s.R_sersic, s.n_sersic, s.q, s.phi, s.center_x, s.center_y,
+                        4.0 * s.R_sersic)
+    guess = macro_params(t.lens_params, far, t.x_images, t.y_images, multipoles=False)
+    fit = jaxcab.fit_macromodel(mock, init=guess, n_starts=1, max_steps=MAX_STEPS,
+                                sample=True, polish=False,
+                                sample_options=dict(num_warmup=150, num_samples=200,
+                                                    chunk_size=200, progress=False))
+    post = fit.posterior
+    assert fit.converged
+    assert post.step_size > 0.05 and post.n_divergent == 0, (post.step_size, post.n_divergent)
+    assert np.all(post.rhat_F < 1.1), post.rhat_F
+    # the draws sit on the best fit: its flux ratios within 3 posterior std of the draws' mean
+    z = (post.log_flux_ratios.mean(axis=0) - fit.log_flux_ratios) / post.std
+    assert np.all(np.abs(z) < 3.0), z

@@ -34,6 +34,7 @@ def fits(request):
     return mock, default, truth
 
 
+@pytest.mark.slow
 def test_default_fit_finds_the_optimum_of_the_fit_from_the_truth(fits):
     mock, fit, ref = fits
     assert np.isfinite(fit.loss) and fit.loss < ref.loss + 1.0, (fit.loss, ref.loss)
@@ -50,6 +51,7 @@ def test_default_fit_finds_the_optimum_of_the_fit_from_the_truth(fits):
                                          np.nanmin(fit.search["polish_losses"])))
 
 
+@pytest.mark.slow
 def test_point_source_stage_reproduces_the_image_positions(fits):
     mock, _, _ = fits
     t = mock.truth
@@ -85,6 +87,7 @@ def _truth_params(mock, **changes):
     return p
 
 
+@pytest.mark.slow
 def test_bad_input(fits):
     mock, _, _ = fits
     t = mock.truth

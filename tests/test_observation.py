@@ -133,6 +133,7 @@ def test_noise_map_outside_cutouts_may_be_masked(mock):
     np.testing.assert_array_equal(np.asarray(batch.fixed_variance)[1], data.fixed_variance)
 
 
+@pytest.mark.slow
 def test_fits_equal_mock_fits(mock):
     obs = Observation.from_mock(mock)
     a = fit_macromodel(mock, init="truth", n_starts=1, max_steps=STEPS)
@@ -146,6 +147,7 @@ def test_fits_equal_mock_fits(mock):
         fit_cab(obs, init="truth", n_realizations=2)
 
 
+@pytest.mark.slow
 def test_macro_fit_without_truth(mock, macro):
     obs, fit = macro
     with pytest.raises(ValueError, match="no truth"):
@@ -154,6 +156,7 @@ def test_macro_fit_without_truth(mock, macro):
     np.testing.assert_allclose(fit.log_flux_ratios, mock.truth.log_flux_ratios, atol=0.1)
 
 
+@pytest.mark.slow
 def test_residual_realizations(macro):
     obs, fit = macro
     _, problem, data = _problem_and_data(obs)
@@ -177,6 +180,7 @@ def test_residual_realizations(macro):
         residual_realizations(jax.random.PRNGKey(0), problem, data, fit.model, fit.params, 0)
 
 
+@pytest.mark.slow
 def test_fit_cab_resamples_residuals(mock, macro):
     obs, fit = macro
     res = fit_cab(obs, n_realizations=3, init=fit, seed=1, max_steps=STEPS)
@@ -203,6 +207,7 @@ def test_hand_built_gaussian_psf_and_grid_checks():
         make_observation(img, frame, GaussianPSF(0.06), NoiseModel(), x_images=xs)
 
 
+@pytest.mark.slow
 def test_fits_round_trip_recovers_the_mock_fit(mock, macro, tmp_path):
     """Acceptance (issue 8): the mock written to FITS and read back as a user would (no truth,
     positions from the IMAGES table) fits to the same flux ratios as the mock itself."""
