@@ -87,6 +87,8 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
     if macro_init == "truth":
         log("NOTE: the macromodel fits start at the TRUE lens (init='truth'; set "
             "jaxcab.demo.MACRO_INIT = None or --macro-init generic to start from the data)")
+    log("NOTE: macromodel sigma = Laplace (Fisher at the best fit, 50% half-width); CAB "
+        "Sigma_stat from NUTS on one realisation + Sigma_sys")
     folders = []
     for case, conf, seed in cases:
         folder = out / case

@@ -38,6 +38,8 @@ METHOD_LABELS = {"macro": "EPL + shear", "macro_multipoles": "EPL + shear + mult
                  "cab": "CAB"}
 METHOD_COLORS = {"macro": "k", "macro_multipoles": "tab:blue", "cab": "tab:red"}
 SIGMA_MEAS = 0.02
+HALF_WIDTH_50 = 0.6744897501960817
+"""Half-width of the central 50% interval of a unit Gaussian."""
 """Measurement uncertainty of the observed flux ratios (paper §4, JWST)."""
 
 
@@ -45,10 +47,23 @@ def _fit_file(folder: Path, method: str) -> Path:
     return Path(folder) / f"fit_{method}.npz"
 
 
+def laplace_sigma(mock: Mock, result: FitResult) -> FitResult:
+    """``result`` with the Laplace (Fisher at the best fit) flux-ratio covariance: ``sigma`` =
+    the half-width of the central 50% interval of that Gaussian (0.6745 std, the paper's
+    macromodel convention), ``sigma_std`` = its std."""
+    from jaxcab.fit.fisher import fisher_forecast
+
+    cov = np.asarray(fisher_forecast(mock, result, "macro").log_flux_ratio_covariance)
+    std = np.sqrt(np.diag(cov))
+    return dataclasses.replace(result, covariance=cov, sigma=HALF_WIDTH_50 * std,
+                               sigma_std=std)
+
+
 def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
             cab_init: FitResult | str | None = None, n_realizations: int = 30,
             sample: bool = True, nuts: dict | None = None, n_starts: int = 4,
-            max_steps: int = 300, log: Callable[[str], None] = print):
+            max_steps: int = 300, macro_sigma: str = "laplace",
+            log: Callable[[str], None] = print):
     """Fit ``mock`` by ``method`` (one of :data:`METHODS`); returns ``(result, view, info)``.
 
     Macromodels start from ``macro_init`` (``"truth"`` or None for the data-only guess of
@@ -57,8 +72,14 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
     from ``macro_init``). The CAB noise realisations are drawn here (the key of ``seed``, as
     ``fit_cab`` would) so the view shows the realisation that was sampled. ``nuts``: the
     sampler options (``num_warmup``, ``num_samples``, ``chunk_size``) when ``sample``.
+    ``macro_sigma``: with ``sample``, the macromodel's sigma from ``"laplace"`` (the default:
+    :func:`laplace_sigma`) or ``"nuts"`` (the paper's MCMC; NUTS on the macromodel posterior
+    currently adapts tiny step sizes and mixes poorly, see tests/test_fit.py's xfail).
     """
     from jaxcab.plots.fit import fit_view
+
+    if macro_sigma not in ("laplace", "nuts"):
+        raise ValueError(f"macro_sigma must be 'laplace' or 'nuts', got {macro_sigma!r}")
 
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -69,8 +90,15 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
     t0 = time.perf_counter()
     if method.startswith("macro"):
         model = "epl_shear_multipoles" if method == "macro_multipoles" else "epl_shear"
+        nuts_macro = sample and macro_sigma == "nuts"
         result = fit_macromodel(mock, model, seed=seed, init=macro_init, n_starts=n_starts,
-                                max_steps=max_steps, sample=sample, sample_options=nuts)
+                                max_steps=max_steps, sample=nuts_macro, sample_options=nuts)
+        if sample and not nuts_macro:
+            try:
+                result = laplace_sigma(mock, result)
+            except ValueError as err:  # singular Fisher matrix: say so, keep the fit
+                log(f"      WARNING: no Laplace sigma ({str(err).splitlines()[0]})")
+        info["macro_sigma"] = "nuts" if nuts_macro else "laplace" if sample else "none"
         view = fit_view(mock, result, method=METHOD_LABELS[method])
         log(f"      {METHOD_LABELS[method]}: converged {result.converged}, loss "
             f"{result.loss:.1f}, {time.perf_counter() - t0:.0f} s")
@@ -225,6 +253,9 @@ def write_figures(folder: str | Path, mock: Mock, fits: dict, *, dpi: int = 110)
         elif res.posterior is not None:
             sets.append(FluxRatioSet(label + " posterior", color,
                                      samples=res.posterior.log_flux_ratios))
+        elif res.covariance is not None:
+            sets.append(FluxRatioSet(label + " (Laplace Gaussian)", color,
+                                     mean=res.log_flux_ratios, covariance=res.covariance))
         else:
             sets.append(FluxRatioSet(label + " best fit (no posterior)", color,
                                      points=np.asarray(res.log_flux_ratios)[None]))

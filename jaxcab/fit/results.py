@@ -318,16 +318,18 @@ def _better(a: Optimisation, b: Optimisation) -> bool:
 
 
 def _sample_kwargs(setup, params0, opt: Optimisation, seed, sample_options, minimise_options):
-    """The sampler's keywords: a key from ``seed``, the regulariser's centre ``u_ref``, then
-    ``sample_options`` (the sampler's own prior_width default: 1).
+    """The sampler's keywords: the optimiser's preconditioner, a key from ``seed``, the
+    regulariser's centre ``u_ref``, then ``sample_options`` (the sampler's own prior_width
+    default: 1).
 
-    The preconditioner is left to the sampler (the Hessian at the sampled best fit, not the
-    optimiser's at its starting point). ``u_ref``: for CAB the optimiser's (the init, which
-    fixes the flat mass-sheet-like direction the same way as the fit); for the macromodel the
-    best fit itself -- its guess may be far from the optimum (the global search starts from
-    the image positions alone), and a width-1 Gaussian around it would pull the posterior
-    away from the likelihood's mode (seen as NUTS step sizes ~1e-3 and R-hat > 2)."""
-    kw = dict(key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
+    ``u_ref``: for CAB the optimiser's (the init, which fixes the flat mass-sheet-like
+    direction the same way as the fit); for the macromodel the best fit itself -- its guess
+    may be far from the optimum (the global search starts from the image positions alone),
+    and a width-1 Gaussian around it would pull the posterior off the likelihood's mode.
+    (The preconditioner from a fresh Hessian at the sampled best fit was tried: the CAB
+    step size then collapsed from ~0.07 to ~3e-4 on the demo's quick mock, so the
+    optimiser's is kept.)"""
+    kw = dict(whiten=opt.whiten, key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
     if isinstance(setup, CABModel):
         kw["u_ref"] = setup.space.to_unconstrained(params0)
     kw.update(sample_options or {})
