@@ -41,7 +41,7 @@ SIZES: dict[str, dict] = {
                  n_starts=1, max_steps=150, nuts=dict(num_warmup=10, num_samples=10,
                                                      chunk_size=10)),
     "quick": dict(mock=dict(_SMALL, cutout_size=16), p_min=1000.0, n_realizations=10,
-                  n_starts=2, max_steps=150, nuts=dict(num_warmup=100, num_samples=100,
+                  n_starts=2, max_steps=300, nuts=dict(num_warmup=100, num_samples=100,
                                                        chunk_size=50)),
     "standard": dict(mock=dict(_SMALL, cutout_size=18), p_min=1000.0, n_realizations=30,
                      n_starts=4, max_steps=300, nuts=dict(num_warmup=150, num_samples=200,
@@ -104,7 +104,7 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
             f"{mock.p_min:.0f}, cutouts {[c.ny for c in mock.cutouts]} px")
         common = dict(seed=seed, macro_init=macro_init, nuts=s["nuts"], n_starts=s["n_starts"],
                       max_steps=s["max_steps"], log=log)
-        say(f"{case}: EPL + shear fit + NUTS")
+        say(f"{case}: EPL + shear fit + Laplace sigma")
         macro_file = folder / "fit_macro.npz"
         if resume and macro_file.is_file():
             macro = load_fit(macro_file)[0]
