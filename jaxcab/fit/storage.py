@@ -15,13 +15,13 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from jaxcab.fit.results import CABResult, FitResult
+from jaxcab.io.npz import read_npz_json
 
 FORMAT = "jaxcab-fit"
 FORMAT_VERSION = 1
@@ -120,19 +120,7 @@ def save_result(path: str | Path, result: FitResult | CABResult, *,
 def load_result(path: str | Path) -> tuple[FitResult | CABResult, dict[str, np.ndarray], dict]:
     """Read a file of :func:`save_result`: ``(result, extra arrays, info)``. ``ValueError``
     for a missing, corrupt or foreign file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no fit result file at {path}")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-        meta = json.loads(str(arrays.pop("metadata")))
-    except (zipfile.BadZipFile, OSError, EOFError, KeyError, json.JSONDecodeError,
-            ValueError) as err:
-        raise ValueError(f"{path} is not a readable jaxcab fit file ({err})") from err
-    if meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
-        raise ValueError(f"{path}: format {meta.get('format')!r} v{meta.get('version')!r}, "
-                         f"expected {FORMAT!r} v{FORMAT_VERSION}")
+    arrays, meta = read_npz_json(path, "fit result", FORMAT, FORMAT_VERSION)
     try:
         result = _decode(meta["layout"], "result", arrays)
     except (KeyError, TypeError, AttributeError, ImportError) as err:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, add_noise
 from jaxcab.imaging.pixel_psf import PixelPSF
 from jaxcab.imaging.psf import GaussianPSF
+from jaxcab.io.npz import read_npz_json
 from jaxcab.lensing import CurvedArcQuantities
 from jaxcab.mocks.lens_sampling import MockLensParams
 from jaxcab.mocks.sources import RealGalaxyParams, SersicSourceParams
@@ -174,21 +174,7 @@ class Mock:
     @classmethod
     def load(cls, path: str | Path) -> Mock:
         """Read a mock written by :meth:`save`; ``ValueError`` for a corrupt or foreign file."""
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"no mock file at {path}")
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                arrays = {k: f[k] for k in f.files}
-            meta = json.loads(str(arrays.pop("metadata")))
-        except (zipfile.BadZipFile, OSError, EOFError, KeyError, json.JSONDecodeError,
-                ValueError) as err:
-            raise ValueError(f"{path} is not a readable jaxcab mock file ({err})") from err
-        if meta.get("format") != FORMAT or meta.get("version") != FORMAT_VERSION:
-            raise ValueError(
-                f"{path}: format {meta.get('format')!r} v{meta.get('version')!r}, "
-                f"expected {FORMAT!r} v{FORMAT_VERSION}"
-            )
+        arrays, meta = read_npz_json(path, "mock", FORMAT, FORMAT_VERSION)
         try:
             return cls._from_parts(arrays, meta)
         except (KeyError, TypeError) as err:
