@@ -160,7 +160,7 @@ def test_cab_model_from_truth(mock, problem, noiseless_fit):
     # CAB magnifications at theta0 equal the lens's point magnifications there
     mu = np.abs(np.asarray(magnification(mock.smooth_lens, t.x_images, t.y_images)))
     np.testing.assert_allclose(cab_magnifications(params), mu, rtol=1e-10)
-    assert setup.sign_lambda_tan == tuple(np.sign(t.curved_arc.lambda_tan))
+    np.testing.assert_array_equal(setup.sign_lambda_tan, np.sign(t.curved_arc.lambda_tan))
     # every image maps to the fixed quasar source: the lens equation holds exactly
     lens = setup.lens(params)
     for k in range(4):
@@ -262,3 +262,25 @@ def test_macro_nuts_mixes_when_the_guess_is_far_from_the_optimum(mock):
     # the draws sit on the best fit: its flux ratios within 3 posterior std of the draws' mean
     z = (post.log_flux_ratios.mean(axis=0) - fit.log_flux_ratios) / post.std
     assert np.all(np.abs(z) < 3.0), z
+
+
+def test_another_lens_of_the_same_shapes_reuses_the_compiled_fits(mock):
+    """The CAB signs, quasar_source and the cutout placement are traced, and stacks are
+    padded to the nominal cutout size: a second lens (another image-sign pattern, cusp
+    cutouts shrunk) compiles neither the minimiser nor the Fisher matrix again."""
+    from jaxcab.fit import fisher, optimise
+    from jaxcab.fit.fisher import fisher_forecast
+
+    other = make_mock("baseline", "cusp", 1e4, seed=4, theta_E=1.5, n_pix=90, cutout_size=16,
+                      supersampling=1, source="sersic", source_size_scale=0.3)
+    assert max(c.ny for c in other.cutouts) == 16 and min(c.ny for c in other.cutouts) < 16
+    signs = [np.sign(np.asarray(m.truth.curved_arc.lambda_tan)) for m in (mock, other)]
+    assert not np.array_equal(*signs)
+    fit_cab(mock, 2, "truth", 0, max_steps=5)
+    fisher_forecast(mock, "truth", "cab")
+    n_opt, n_fisher = optimise.TRACE_COUNT["CABModel"], fisher.TRACE_COUNT["CABModel"]
+    r = fit_cab(other, 2, "truth", 0, max_steps=5)
+    fc = fisher_forecast(other, "truth", "cab")
+    assert optimise.TRACE_COUNT["CABModel"] == n_opt
+    assert fisher.TRACE_COUNT["CABModel"] == n_fisher
+    assert r.per_realization.shape == (2, 6) and np.all(np.isfinite(fc.sigma))

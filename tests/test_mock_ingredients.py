@@ -241,6 +241,29 @@ def test_subhalo_placement(quad):
         sh.sample_subhalo(0, lens, im.x, im.y, image_index=4)
 
 
+def test_subhalo_draw_without_theta10_disk_is_redrawn(quad, monkeypatch):
+    """A draw whose theta_10 does not exist (an image near a critical curve) is rejected and
+    redrawn from the same stream; after max_draws failures the error is clear."""
+    lens, im = quad
+    calls = []
+    real = sh.theta_10
+
+    def flaky(m200, c200, *args, **kwargs):
+        calls.append(m200)
+        if len(calls) == 1:
+            raise ValueError("theta_10: never changes ln|mu|")
+        return real(m200, c200, *args, **kwargs)
+
+    monkeypatch.setattr(sh, "theta_10", flaky)
+    d = sh.sample_subhalo(5, lens, im.x, im.y)
+    assert len(calls) == 2 and calls[0] != calls[1] and d.m200 == calls[1]
+    assert d.theta_10 == pytest.approx(real(d.m200, d.c200, lens, im.x[d.image_index],
+                                            im.y[d.image_index]))
+    monkeypatch.setattr(sh, "theta_10", lambda *a, **k: (_ for _ in ()).throw(ValueError("x")))
+    with pytest.raises(ValueError, match="no theta_10 disk in 3 draws"):
+        sh.sample_subhalo(5, lens, im.x, im.y, max_draws=3)
+
+
 # ------------------------------------------------------------------------------------------
 # sources
 

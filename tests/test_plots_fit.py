@@ -248,4 +248,4 @@ def test_cab_init_signs_survive_storage(tmp_path, cab_truth):
     back = load_result(tmp_path / "c.npz")[0]
     lenses = back.model.lens({k: jnp.asarray(v[0]) for k, v in back.params.items()})
     assert lenses.n == 4
-    assert back.model.sign_lambda_tan == cab_truth.model.sign_lambda_tan
+    np.testing.assert_array_equal(back.model.sign_lambda_tan, cab_truth.model.sign_lambda_tan)

@@ -19,8 +19,9 @@ Compilation: all autodiff (the amplitude solve, ``J``, ``C``, the image-position
 data, v, positions)``, compiled once per set-up / problem structure and array shapes and
 cached across calls: new data values (a brightness scan), noise levels or parameter points
 reuse it (:data:`TRACE_COUNT` counts its traces). The static parts of the key are the
-set-up (its signs, ``quasar_source``, ``n_max``) and the problem's frame, cutouts and
-supersampling, so another lens system or cutout placement compiles anew. The algebra after
+set-up's structure (``n_max``, lens light, multipoles) and the problem's frame, padded
+cutout shape and supersampling; the CAB signs, ``quasar_source`` and the cutout placement
+are traced, so another lens of the same suite reuses the compiled code. The algebra after
 it (profiling, gauge, inversion, propagation) is numpy, milliseconds.
 
 The image-position term: the macromodel fits (:func:`~jaxcab.fit_macromodel`) add the
@@ -92,7 +93,7 @@ from jaxcab.lensing import magnification
 from jaxcab.likelihood.design import design_matrix, render_cutouts, with_amplitudes
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.positions import ImagePositions, image_position_chi2
-from jaxcab.likelihood.problem import CutoutData, CutoutProblem, make_data, make_problem
+from jaxcab.likelihood.problem import CutoutData, CutoutProblem, make_data, problem_for
 from jaxcab.stats import PAIR_LABELS, log_flux_ratios
 
 #: condition number of the Jacobi-scaled Fisher matrix above which it is refused
@@ -113,7 +114,11 @@ class Forecast:
       ``correlation`` (6, 6);
     - ``condition_number``: of the Jacobi-scaled ``fisher``; ``n_pixels``; ``method``;
     - ``fit_scatter_covariance`` (6, 6): G F^-1 F_pix F^-1 G^T, the predicted covariance of
-      best fits over noise realisations (see :attr:`sigma_fit_scatter`).
+      best fits over noise realisations (see :attr:`sigma_fit_scatter`);
+    - ``unconstrained``: parameters without information that the flux ratios do not depend
+      on (e.g. the Sérsic radius of a source whose Sérsic amplitude is 0): exactly
+      decoupled, left out of the inversion (their ``covariance`` entries: inf on the
+      diagonal, 0 off it); any other parameter without information is an error.
     """
 
     fisher: np.ndarray
@@ -129,6 +134,7 @@ class Forecast:
     method: str
     profile_linear: bool
     fit_scatter_covariance: np.ndarray | None = None
+    unconstrained: tuple[str, ...] = ()
 
     labels: tuple[str, ...] = PAIR_LABELS
 
@@ -357,7 +363,7 @@ def _problem_and_data(mock_or_data):
 
     if isinstance(mock_or_data, Mock):
         m = mock_or_data
-        problem = make_problem(m.frame, m.cutouts, m.psf, m.supersampling)
+        problem = problem_for(m)
         # the expected data: the noiseless model (the forecast does not depend on a draw)
         return m, problem, make_data(problem, m.model, m.noise)
     from jaxcab.observation import Observation
@@ -516,16 +522,24 @@ def fisher_forecast(
                                      what="Fisher matrix of the linear amplitudes")
             t = np.concatenate([t, -b_inv @ full[n:, :n] @ t])
         fisher = _add_direction(fisher, t)
-    cov, cond = invert_fisher(fisher, all_names, cond_max=cond_max)
-
     g = np.zeros((6, len(all_names)))
     g[:, :n] = parts.flux_ratio_jacobian
-    fr_cov = g @ cov @ g.T
+    # a parameter with no information and no effect on F_ij is decoupled from everything
+    # (zero row and column): dropping it is exact
+    free = ~(np.diag(fisher) > 0) & np.all(g == 0, axis=0)
+    keep = np.flatnonzero(~free)
+    sub = np.ix_(keep, keep)
+    cov_k, cond = invert_fisher(fisher[sub], [all_names[i] for i in keep], cond_max=cond_max)
+    cov = np.zeros_like(fisher)
+    cov[sub] = cov_k
+    cov[free, free] = np.inf
+    g_k = g[:, keep]
+    fr_cov = g_k @ cov_k @ g_k.T
     fr_cov = 0.5 * (fr_cov + fr_cov.T)
     sigma = np.sqrt(np.diag(fr_cov))
     # best fits to noise realisations scatter as F^-1 F_pix F^-1: the position term and
     # the priors add curvature but no noise (sandwich covariance)
-    scatter = g @ cov @ noise_info @ cov @ g.T
+    scatter = g_k @ cov_k @ noise_info[sub] @ cov_k @ g_k.T
     return Forecast(
         fisher=fisher, covariance=cov, parameter_names=all_names,
         log_flux_ratios=parts.log_flux_ratios, flux_ratio_jacobian=g,
@@ -533,4 +547,5 @@ def fisher_forecast(
         correlation=fr_cov / np.outer(sigma, sigma), condition_number=cond,
         n_pixels=int(problem.n_pixels), method=method, profile_linear=profile_linear,
         fit_scatter_covariance=0.5 * (scatter + scatter.T),
+        unconstrained=tuple(all_names[i] for i in np.flatnonzero(free)),
     )

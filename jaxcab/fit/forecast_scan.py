@@ -41,7 +41,7 @@ from jaxcab.fit.fisher import (
     _setup_and_params,
     fisher_forecast,
 )
-from jaxcab.likelihood.problem import make_data, make_problem
+from jaxcab.likelihood.problem import make_data, problem_for
 from jaxcab.mocks.information import (
     amplitude_for_p_min,
     p_min_of_amplitude,
@@ -123,8 +123,7 @@ def data_quality(mock, scale: float = 1.0) -> tuple[float, float]:
 
 
 def _forecast_scaled(mock, setup_params, method, scale, forecast_kw, problem=None):
-    problem = problem if problem is not None else make_problem(
-        mock.frame, mock.cutouts, mock.psf, mock.supersampling)
+    problem = problem if problem is not None else problem_for(mock)
     image = np.asarray(mock.point_source_model) + scale * np.asarray(mock.arc_model)
     data = make_data(problem, image, mock.noise)
     return fisher_forecast((problem, data), setup_params, method, **forecast_kw)
@@ -184,7 +183,7 @@ def scan_brightness(
         raise ValueError(f"scales must be a non-empty 1-D sequence of finite values > 0, "
                          f"got {scales}")
     setup_params = _setup_and_params(mock, "truth", method, forecast_kw.pop("model", None))
-    problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
+    problem = problem_for(mock)
 
     def point(a):
         fc = _forecast_scaled(mock, setup_params, method, float(a), forecast_kw, problem)
@@ -231,7 +230,7 @@ def scan_setting(
 
     if name == "n_max":
         mock = make_mock(**make_args, **kw)
-        problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
+        problem = problem_for(mock)
         setup, params = _setup_and_params(mock, "truth", method, None)
         quality = data_quality(mock)
 

@@ -44,6 +44,7 @@ import dataclasses
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from jaxcab.fit.transforms import (
     Ellipticity,
@@ -266,11 +267,15 @@ def macro_params(lens_params, source: Params, x_images, y_images, *, multipoles:
 
 
 # ----------------------------------------------------------------------------------- CAB
-def _sign_tuple(values) -> tuple[float, ...]:
+def _signs_of(values) -> np.ndarray:
     v = np.asarray(values, dtype=float)
     if np.any(~np.isfinite(v)) or np.any(v == 0):
         raise ValueError(f"CAB stretches and curvature must be finite and non-zero, got {v}")
-    return tuple(float(s) for s in np.sign(v))
+    return np.sign(v)
+
+
+def _as_signs(v) -> Array:
+    return jnp.asarray(v, jnp.float64)
 
 
 class CABModel(eqx.Module):
@@ -278,34 +283,41 @@ class CABModel(eqx.Module):
     theta0 at the point-source positions and ``alpha0_k = theta_k - quasar_source`` (see the
     module docstring), and one shared Sérsic + shapelets source.
 
-    Static: the signs of ``lambda_rad``, ``lambda_tan``, ``s_tan`` (tuples of +-1, fixed by the
-    initial guess: the fit works on log |.|), ``quasar_source`` (beta_q, arcsec), ``n_max``.
-    Build it with :func:`cab_model_from_lens` or :meth:`from_signs`.
+    The signs of ``lambda_rad``, ``lambda_tan``, ``s_tan`` (arrays ``(n_images,)`` of +-1,
+    fixed by the initial guess: the fit works on log |.|) and ``quasar_source`` (beta_q,
+    arcsec, ``(2,)``) are arrays, traced: a fit of another lens with the same shapes reuses
+    the compiled code. Static: ``n_max``, ``n_lens_light``. Build it with
+    :func:`cab_model_from_lens` or :meth:`from_signs`.
     """
 
-    sign_lambda_rad: tuple[float, ...] = eqx.field(static=True)
-    sign_lambda_tan: tuple[float, ...] = eqx.field(static=True)
-    sign_s_tan: tuple[float, ...] = eqx.field(static=True)
-    quasar_source: tuple[float, float] = eqx.field(static=True, default=(0.0, 0.0))
+    sign_lambda_rad: Float[Array, " n"] = eqx.field(converter=_as_signs)
+    sign_lambda_tan: Float[Array, " n"] = eqx.field(converter=_as_signs)
+    sign_s_tan: Float[Array, " n"] = eqx.field(converter=_as_signs)
+    quasar_source: Float[Array, " 2"] = eqx.field(
+        default=(0.0, 0.0), converter=lambda v: jnp.asarray(v, jnp.float64))
     n_max: int = eqx.field(static=True, default=5)
     n_lens_light: int = eqx.field(static=True, default=0)
 
     def __check_init__(self):
         _check_n_lens_light("CABModel", self.n_lens_light)
+        if self.quasar_source.shape != (2,):
+            raise ValueError(f"CABModel.quasar_source must have shape (2,), got "
+                             f"{self.quasar_source.shape}")
         n = len(self.sign_lambda_rad)
         if n < 1 or len(self.sign_lambda_tan) != n or len(self.sign_s_tan) != n:
             raise ValueError("CABModel: one sign per image for lambda_rad, lambda_tan, s_tan")
         for name in ("sign_lambda_rad", "sign_lambda_tan", "sign_s_tan"):
-            if any(s not in (1.0, -1.0) for s in getattr(self, name)):
-                raise ValueError(f"CABModel.{name} must hold +1.0 / -1.0, got "
-                                 f"{getattr(self, name)}")
+            v = np.asarray(getattr(self, name))
+            if v.ndim != 1 or not np.all(np.abs(v) == 1.0):
+                raise ValueError(f"CABModel.{name} must be 1-D and hold +1.0 / -1.0, got "
+                                 f"{v.tolist()}")
 
     @classmethod
     def from_signs(cls, lambda_rad, lambda_tan, s_tan, quasar_source=(0.0, 0.0), n_max=5,
                    n_lens_light=0):
         """Model whose signs are those of the given (initial) values."""
-        qs = tuple(float(v) for v in np.asarray(quasar_source, dtype=float))
-        return cls(_sign_tuple(lambda_rad), _sign_tuple(lambda_tan), _sign_tuple(s_tan), qs,
+        qs = np.asarray(quasar_source, dtype=float)
+        return cls(_signs_of(lambda_rad), _signs_of(lambda_tan), _signs_of(s_tan), qs,
                    n_max, n_lens_light)
 
     @property
@@ -353,7 +365,7 @@ def cab_model_from_lens(lens, x_images, y_images, source: Params, *, n_max: int 
     y = jnp.asarray(y_images, jnp.float64)
     c = curved_arc_quantities(lens, x, y, center_x=center[0], center_y=center[1])
     bx, by = ray_shoot(lens, x, y)
-    qs = (float(jnp.mean(bx)), float(jnp.mean(by)))
+    qs = np.array([float(jnp.mean(bx)), float(jnp.mean(by))])
     model = CABModel.from_signs(c.lambda_rad, c.lambda_tan, c.s_tan, qs, n_max)
     params = {"lambda_rad": c.lambda_rad, "lambda_tan": c.lambda_tan, "s_tan": c.s_tan,
               "phi_tan": c.phi_tan, "dtan_lambda_tan": c.dtan_lambda_tan,

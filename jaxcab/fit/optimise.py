@@ -33,6 +33,7 @@ keeps its loss, steps and flag.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import time
 from collections.abc import Sequence
@@ -118,9 +119,15 @@ class _Batch(eqx.Module):
     num_steps: Array
 
 
+#: how many times the batched minimiser has been traced (= compiled), per model class: a fit
+#: of another lens with the same shapes (sign pattern, cutout placement, ...) adds none
+TRACE_COUNT: collections.Counter = collections.Counter()
+
+
 @eqx.filter_jit
 def _minimise_batch(model, problem, positions, prior_width, u_ref, u_c, t_mat, z0, d, var,
                     fixed, noise, rtol, atol, max_steps: int):
+    TRACE_COUNT[type(model).__name__] += 1
     def fn(z, args):
         return _loss_u(model, problem, positions, prior_width, u_ref, u_c + t_mat @ z, *args,
                        noise)

@@ -47,7 +47,7 @@ from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
 from jaxcab.imaging.cutouts import stack_cutouts
 from jaxcab.lensing import magnification
 from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
-from jaxcab.likelihood.problem import make_data, make_problem
+from jaxcab.likelihood.problem import make_data, problem_for
 from jaxcab.mocks.mock import Mock
 from jaxcab.mocks.sources import SersicSourceParams
 from jaxcab.observation import Observation
@@ -168,7 +168,7 @@ def _problem_and_data(mock_or_data, images=None):
     mock = mock_or_data
     if len(mock.cutouts) != 4:
         raise ValueError(f"a quad fit needs 4 cutouts, got {len(mock.cutouts)}")
-    problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
+    problem = problem_for(mock)
     data = _make_data(mock, problem, mock.data if images is None else images)
     return mock, problem, data
 

@@ -82,7 +82,8 @@ def components(a: ArrayLike, phi: ArrayLike, m: int) -> Array:
 class Transform:
     """A bijection ``forward: R^shape -> constrained``; ``inverse`` and the log-determinant
     ``log_det_jacobian(u) = sum log |d forward / d u|`` (a scalar, over all elements).
-    Subclasses are frozen dataclasses (hashable: static configuration of a jit)."""
+    Subclasses are frozen dataclasses (hashable: static configuration of a jit), or
+    equinox modules whose array fields are traced (:class:`SignedLog`)."""
 
     def forward(self, u: Array) -> Array:
         raise NotImplementedError
@@ -113,12 +114,12 @@ class Identity(Transform):
         return jnp.zeros(())
 
 
-@dataclasses.dataclass(frozen=True)
-class SignedLog(Transform):
-    """``x = sign * exp(u)``: non-zero values of a fixed sign. ``sign``: +1.0, -1.0, or a
-    tuple of them (one per element of the parameter, flattened)."""
+class SignedLog(eqx.Module, Transform):
+    """``x = sign * exp(u)``: non-zero values of a fixed sign. ``sign``: +1.0, -1.0, a tuple
+    of them (one per element of the parameter, flattened; static), or an array of them
+    (traced: models that differ only in their signs share one compiled fit)."""
 
-    sign: float | tuple[float, ...] = 1.0
+    sign: float | tuple[float, ...] | Array = 1.0
 
     def _sign(self):
         return jnp.asarray(self.sign, jnp.float64)
@@ -134,6 +135,8 @@ class SignedLog(Transform):
 
     def check(self, name, x):
         super().check(name, x)
+        if isinstance(self.sign, jax.core.Tracer):
+            return
         s = np.broadcast_to(np.asarray(self.sign, float), np.shape(x))
         if np.any(x * s <= 0):
             raise ValueError(
@@ -218,7 +221,7 @@ class Ellipticity(Transform):
 
 # ------------------------------------------------------------------------- parameter space
 class ParameterSpace(eqx.Module):
-    """Named parameters <-> one flat unconstrained vector (a static, hashable description).
+    """Named parameters <-> one flat unconstrained vector.
 
     ``names`` (sorted), ``shapes`` and ``transforms`` per name. :meth:`to_unconstrained`
     validates and flattens a dict of constrained values; :meth:`to_constrained` is its
@@ -228,7 +231,9 @@ class ParameterSpace(eqx.Module):
 
     names: tuple[str, ...] = eqx.field(static=True)
     shapes: tuple[tuple[int, ...], ...] = eqx.field(static=True)
-    transforms: tuple[Transform, ...] = eqx.field(static=True)
+    # not static: a SignedLog may hold its signs as an array (traced); the other transforms
+    # are hashable dataclasses, static leaves of a filter_jit
+    transforms: tuple[Transform, ...]
 
     @classmethod
     def create(

@@ -322,7 +322,7 @@ def cutout_mask(frame: PixelGrid, cutouts: Sequence[Cutout]) -> Bool[np.ndarray,
     return mask
 
 
-def _padded_shape(cutouts: Sequence[Cutout], pad_to: tuple[int, int] | None) -> tuple[int, int]:
+def padded_shape(cutouts: Sequence[Cutout], pad_to: tuple[int, int] | None) -> tuple[int, int]:
     h = max(c.ny for c in cutouts)
     w = max(c.nx for c in cutouts)
     if pad_to is not None:
@@ -342,7 +342,7 @@ def stack_cutouts(
     realisations) stacked on a cutout axis, zero-padded at the high row/column end to the
     largest cutout (or ``pad_to``); and the mask ``(n, h, w)``, True on real cutout pixels."""
     image = jnp.asarray(image)
-    h, w = _padded_shape(cutouts, pad_to)
+    h, w = padded_shape(cutouts, pad_to)
     lead = image.shape[:-2]
     pieces, masks = [], []
     for c in cutouts:
@@ -366,7 +366,7 @@ def stacked_coordinates(
     centres of the padded window (the rows/columns of :func:`stack_cutouts`) grown by
     ``margin`` pixels and supersampled, shape ``(n, (h + 2 margin) s, (w + 2 margin) s)``.
     Feed ``blur_operator(psf, PixelGrid(w, h, frame.pixel_scale), s, margin)``."""
-    h, w = _padded_shape(cutouts, pad_to)
+    h, w = padded_shape(cutouts, pad_to)
     xs, ys = [], []
     for c in cutouts:
         g = frame.window(c.row0, c.col0, h, w).extended(margin).supersampled(supersampling)
@@ -381,7 +381,7 @@ def cutout_pixel_centres(
 ) -> tuple[Float[Array, "n w"], Float[Array, "n h"]]:
     """1-D pixel-centre coordinates of each padded cutout: ``x`` ``(n, w)``, ``y`` ``(n, h)``
     (for separable point-source rendering, :func:`~jaxcab.imaging.psf.pixel_fractions`)."""
-    h, w = _padded_shape(cutouts, pad_to)
+    h, w = padded_shape(cutouts, pad_to)
     grids = [frame.window(c.row0, c.col0, h, w) for c in cutouts]
     return jnp.stack([g.x for g in grids]), jnp.stack([g.y for g in grids])
 

@@ -47,6 +47,7 @@ from jaxcab.likelihood.problem import (
     make_data,
     make_problem,
     per_cutout,
+    problem_for,
 )
 
 __all__ = [
@@ -66,6 +67,7 @@ __all__ = [
     "log_likelihood",
     "make_data",
     "make_problem",
+    "problem_for",
     "n_linear",
     "per_cutout",
     "ray_shoot_cutouts",

@@ -32,7 +32,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float
+from jaxtyping import Array, Bool, Float, Int
 
 from jaxcab.imaging.noise import variance
 from jaxcab.light.base import LightProfile
@@ -62,7 +62,7 @@ class LikelihoodResult(eqx.Module):
       matrix (see :mod:`~jaxcab.likelihood.linear`);
     - ``degenerate``: ``(n_lin,)`` columns dropped from the solve (amplitude 0);
     - ``ill_conditioned``: ``condition_number > cond_max`` or any degenerate column;
-    - ``n_pixels``: number of likelihood pixels (static).
+    - ``n_pixels``: number of likelihood pixels (an integer array: the problem's mask sum).
     """
 
     log_likelihood: Float[Array, "*n"]
@@ -76,7 +76,7 @@ class LikelihoodResult(eqx.Module):
     condition_number: Float[Array, "*n"]
     degenerate: Bool[Array, "*n n_lin"]
     ill_conditioned: Bool[Array, "*n"]
-    n_pixels: int = eqx.field(static=True)
+    n_pixels: Int[Array, ""]
 
 
 def _solve_one(columns, mask, noise, shape, d, var_solve, var_fixed, opts, marginalize):
@@ -158,5 +158,5 @@ def log_likelihood(
         sol.condition_number,
         sol.degenerate,
         ill,
-        problem.n_pixels,
+        jnp.sum(problem.mask),
     )

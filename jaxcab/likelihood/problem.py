@@ -34,11 +34,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Bool, Float
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxcab.imaging.cutouts import (
     Cutout,
     cutout_pixel_centres,
+    padded_shape,
     stack_cutouts,
     stacked_coordinates,
     validate_cutouts,
@@ -53,10 +54,15 @@ from jaxcab.mass.base import LensProfile
 class CutoutProblem(eqx.Module):
     """The geometry of a cutout likelihood (see the module docstring); from :func:`make_problem`.
 
-    Static: ``frame``, ``cutouts``, ``supersampling``, ``margin``, ``bin_first``. Arrays:
+    Static: ``frame``, ``supersampling``, ``margin``, ``bin_first``. Arrays:
     ``psf``; ``blur``: the PSF of one padded cutout (see :meth:`apply_blur`); ``x``, ``y``
     (sub-pixel centres, arcsec, ``(n_cut, Hs, Ws)``); ``x_pix`` ``(n_cut, W)``, ``y_pix``
-    ``(n_cut, H)`` (pixel centres); ``mask`` ``(n_cut, H, W)``, True on real cutout pixels.
+    ``(n_cut, H)`` (pixel centres); ``mask`` ``(n_cut, H, W)``, True on real cutout pixels;
+    ``windows`` ``(n_cut, 4)`` int, ``(row0, col0, ny, nx)`` of each cutout (:attr:`cutouts`
+    gives them as :class:`Cutout`, outside ``jit``).
+
+    The placement of the cutouts is data, not static configuration: two lenses whose cutouts
+    have the same padded shape share one compiled likelihood (a campaign compiles once).
     """
 
     psf: GaussianPSF | PixelPSF
@@ -66,8 +72,8 @@ class CutoutProblem(eqx.Module):
     x_pix: Float[Array, "n_cut W"]
     y_pix: Float[Array, "n_cut H"]
     mask: Bool[Array, "n_cut H W"]
+    windows: Int[Array, "n_cut 4"]
     frame: PixelGrid = eqx.field(static=True)
-    cutouts: tuple[Cutout, ...] = eqx.field(static=True)
     supersampling: int = eqx.field(static=True)
     margin: int = eqx.field(static=True)
     bin_first: bool = eqx.field(static=True)
@@ -91,8 +97,13 @@ class CutoutProblem(eqx.Module):
         return self.blur(sb)
 
     @property
+    def cutouts(self) -> tuple[Cutout, ...]:
+        """The cutouts as :class:`Cutout` windows of ``frame`` (concrete arrays only)."""
+        return tuple(Cutout(*(int(v) for v in row)) for row in np.asarray(self.windows))
+
+    @property
     def n_cutouts(self) -> int:
-        return len(self.cutouts)
+        return int(self.mask.shape[0])
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -101,8 +112,9 @@ class CutoutProblem(eqx.Module):
 
     @property
     def n_pixels(self) -> int:
-        """Number of real (unpadded) cutout pixels: the pixels of the likelihood."""
-        return sum(c.ny * c.nx for c in self.cutouts)
+        """Number of real (unpadded) cutout pixels: the pixels of the likelihood (concrete
+        arrays only; inside ``jit`` use ``jnp.sum(problem.mask)``)."""
+        return int(np.sum(np.asarray(self.mask)))
 
     @property
     def pixel_scale(self) -> float:
@@ -117,6 +129,7 @@ def make_problem(
     margin: int | None = None,
     *,
     supersampled_convolution: bool = False,
+    pad_to: tuple[int, int] | None = None,
 ) -> CutoutProblem:
     """Build the :class:`CutoutProblem` of ``cutouts`` (validated: on the frame, disjoint) of
     ``frame``, with the extended light supersampled ``supersampling`` times and traced over a
@@ -129,7 +142,10 @@ def make_problem(
     integrated exactly over pixels) or a :class:`~jaxcab.imaging.pixel_psf.PixelPSF` (FFT
     convolution, point sources as the bilinearly shifted kernel, lenstronomy's ``PIXEL``).
     ``supersampled_convolution=True`` with a pixel PSF needs ``supersampling`` equal to the
-    kernel's ``supersampling_factor`` (otherwise ``ValueError``)."""
+    kernel's ``supersampling_factor`` (otherwise ``ValueError``). ``pad_to``: ``(H, W)``, pad
+    the stacks to this shape (at least the largest cutout) instead of the largest cutout,
+    so that lenses whose cutouts were shrunk (cusps, folds) share the compiled code of the
+    nominal size."""
     if not isinstance(frame, PixelGrid):
         raise ValueError(f"frame must be a PixelGrid, got {type(frame).__name__}")
     if not isinstance(psf, GaussianPSF | PixelPSF):
@@ -141,8 +157,7 @@ def make_problem(
         raise ValueError(f"supersampling must be a positive integer, got {s!r}")
     s = int(s)
     opts = dict(supersampled_convolution=supersampled_convolution)
-    h = max(c.ny for c in cutouts)
-    w = max(c.nx for c in cutouts)
+    h, w = padded_shape(cutouts, pad_to)
     bin_first = not (supersampled_convolution and s > 1)
     grid = PixelGrid(w, h, frame.pixel_scale)
     if isinstance(psf, PixelPSF):
@@ -155,12 +170,26 @@ def make_problem(
             blur = blur_operator(psf, grid, 1, margin)
         else:
             blur = blur_operator(psf, grid, s, margin, supersampled_convolution=True)
-    x, y = stacked_coordinates(frame, cutouts, s, margin)
-    x_pix, y_pix = cutout_pixel_centres(frame, cutouts)
-    _, mask = stack_cutouts(jnp.zeros(frame.shape), cutouts)
+    pad = dict(pad_to=(h, w))
+    x, y = stacked_coordinates(frame, cutouts, s, margin, **pad)
+    x_pix, y_pix = cutout_pixel_centres(frame, cutouts, **pad)
+    _, mask = stack_cutouts(jnp.zeros(frame.shape), cutouts, **pad)
+    windows = jnp.asarray([(c.row0, c.col0, c.ny, c.nx) for c in cutouts], dtype=jnp.int32)
     return CutoutProblem(
-        psf, blur, x, y, x_pix, y_pix, mask, frame, cutouts, s, int(margin), bin_first
+        psf, blur, x, y, x_pix, y_pix, mask, windows, frame, s, int(margin), bin_first
     )
+
+
+def problem_for(observed, **kwargs) -> CutoutProblem:
+    """:func:`make_problem` of a :class:`~jaxcab.mocks.mock.Mock` or an
+    :class:`~jaxcab.observation.Observation` (its frame, cutouts, PSF, supersampling),
+    padded to its ``cutout_size`` where it has one (so that the mocks of a suite, shrunk
+    cutouts or not, share one compiled likelihood); ``kwargs`` go to :func:`make_problem`."""
+    size = getattr(observed, "cutout_size", None)
+    if size is not None and "pad_to" not in kwargs:
+        kwargs["pad_to"] = (int(size), int(size))
+    return make_problem(observed.frame, observed.cutouts, observed.psf,
+                        observed.supersampling, **kwargs)
 
 
 class CutoutData(eqx.Module):
@@ -187,7 +216,7 @@ def _to_stack(name: str, problem: CutoutProblem, image) -> Array:
     image = jnp.asarray(image, dtype=jnp.float64)
     n_cut, h, w = problem.shape
     if image.ndim in (2, 3) and image.shape[-2:] == problem.frame.shape:
-        return stack_cutouts(image, problem.cutouts)[0]
+        return stack_cutouts(image, problem.cutouts, pad_to=(h, w))[0]
     if image.ndim in (3, 4) and image.shape[-3:] == (n_cut, h, w):
         return jnp.where(problem.mask, image, 0.0)
     raise ValueError(

@@ -119,6 +119,13 @@ class Mock:
         return lens
 
     @property
+    def cutout_size(self) -> int:
+        """The nominal cutout side (pixels) before shrinking; likelihood stacks are padded
+        to it, so that mocks of one suite share compiled fits."""
+        size = int(self.settings.get("cutout_size", 0))
+        return max(size, *(max(c.ny, c.nx) for c in self.cutouts))
+
+    @property
     def source_light(self):
         return self.truth.source.light()
 

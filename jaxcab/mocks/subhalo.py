@@ -275,38 +275,43 @@ def sample_subhalo(
     threshold: float = THETA10_THRESHOLD,
     n_directions: int = N_DIRECTIONS,
     cosmology=None,
+    max_draws: int = 50,
 ) -> SubhaloParams:
     """Draw a subhalo next to one image of the smooth ``lens``.
 
     Order of the variates: the image (uniform among ``x_images``, unless ``image_index`` is
     given; a variate is drawn either way), log10 M200, the c200 scatter, then the position:
     radius theta_10 sqrt(u) and angle 2 pi u' (uniform in the disk).
+
+    Near a critical curve (a strongly anisotropic magnification matrix) some direction psi
+    can leave |mu| unchanged at every distance, so no theta_10 disk exists (:func:`theta_10`
+    raises): such a draw is rejected and the image, mass and concentration are drawn again
+    (up to ``max_draws`` times, then ``ValueError``), so that every subhalo can produce the
+    >~10% anomaly it is meant for. Draws that succeed first are unchanged by this rule.
     """
     rng = as_rng(seed)
     xs = np.asarray(x_images, dtype=float).ravel()
     ys = np.asarray(y_images, dtype=float).ravel()
     if xs.shape != ys.shape or xs.size == 0:
         raise ValueError(f"x_images, y_images must be equal-length, got {xs.shape}, {ys.shape}")
-    pick = int(rng.integers(xs.size))
-    if image_index is None:
-        image_index = pick
-    if not (0 <= int(image_index) < xs.size):
+    if image_index is not None and not (0 <= int(image_index) < xs.size):
         raise ValueError(f"image_index must be in [0, {xs.size}), got {image_index!r}")
-    i = int(image_index)
-    m200 = float(sample_m200(rng, m200_range))
-    c200 = float(sample_c200(rng, m200, z_lens, scatter_dex))
-    t10 = theta_10(
-        m200,
-        c200,
-        lens,
-        xs[i],
-        ys[i],
-        z_lens=z_lens,
-        z_source=z_source,
-        threshold=threshold,
-        n_directions=n_directions,
-        cosmology=cosmology,
-    )
+    errors = []
+    for _ in range(max_draws):
+        pick = int(rng.integers(xs.size))
+        i = pick if image_index is None else int(image_index)
+        m200 = float(sample_m200(rng, m200_range))
+        c200 = float(sample_c200(rng, m200, z_lens, scatter_dex))
+        try:
+            t10 = theta_10(m200, c200, lens, xs[i], ys[i], z_lens=z_lens, z_source=z_source,
+                           threshold=threshold, n_directions=n_directions,
+                           cosmology=cosmology)
+            break
+        except ValueError as err:
+            errors.append(f"image {i}: {err}")
+    else:
+        raise ValueError(f"sample_subhalo: no theta_10 disk in {max_draws} draws; last: "
+                         f"{errors[-1]}")
     r = t10 * np.sqrt(rng.random())
     a = 2.0 * np.pi * rng.random()
     return SubhaloParams(

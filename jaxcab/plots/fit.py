@@ -17,7 +17,7 @@ from jaxcab.fit.results import CABResult, FitResult
 from jaxcab.imaging.noise import variance
 from jaxcab.lensing import CurvedArcQuantities, curved_arc_quantities, magnification
 from jaxcab.likelihood.imaging import log_likelihood
-from jaxcab.likelihood.problem import make_data, make_problem
+from jaxcab.likelihood.problem import make_data, problem_for
 
 #: the :class:`FitView` array fields, in storage order
 VIEW_ARRAYS = ("data", "model", "residual", "mask", "extents", "log_mu_fit", "log_mu_true",
@@ -85,7 +85,7 @@ def fit_view(mock, result: FitResult | CABResult, *, image=None, realization: in
     ``mock.noise_realizations(n, PRNGKey(seed))``; pass ``images=`` to ``fit_cab`` to keep
     them); default realisation: the sampled one, else the first converged one.
     """
-    problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
+    problem = problem_for(mock)
     image = mock.data if image is None else np.asarray(image)
     if image.shape != mock.frame.shape:
         raise ValueError(f"image must be a frame image {mock.frame.shape}, got {image.shape}")
