@@ -124,11 +124,33 @@ def test_bad_arguments():
         make_mock("baseline", "ring")
     with pytest.raises(ValueError, match="p_min"):
         make_mock("baseline", None, -1.0)
+    with pytest.raises(ValueError, match="snr_arc_range"):
+        make_mock("baseline", None, 400.0, snr_arc_range=(200.0, 70.0))
+
+
+def test_snr_arc_range_redraws_the_system(baseline):
+    """A first draw outside snr_arc_range is rejected (lens, source, host drawn again from
+    the same stream) until SNR_arc lands inside; an impossible range gives a clear error."""
+    snr = baseline.snr_arc
+    assert baseline.settings["draws"] == 1
+    same = make_mock("baseline", "cross", 400.0, seed=3, snr_arc_range=(0.5 * snr, 2 * snr),
+                     **SMALL)
+    np.testing.assert_array_equal(same.data, baseline.data)
+    lo, hi = 0.2 * snr, 0.9 * snr  # excludes the first draw
+    other = make_mock("baseline", "cross", 400.0, seed=3, snr_arc_range=(lo, hi), **SMALL)
+    assert other.settings["draws"] > 1 and lo <= other.snr_arc <= hi
+    assert other.p_min == pytest.approx(400.0, rel=0.05)
+    assert other.settings["snr_arc_range"] == [lo, hi]
+    with pytest.raises(ValueError, match="no acceptable system in 2 source draws"):
+        make_mock("baseline", "cross", 400.0, seed=3, snr_arc_range=(1e6, 2e6), max_draws=2,
+                  **SMALL)
 
 
 def test_suite_specs():
     specs = suite_specs("paper27", seed=2)
     assert len(specs) == 27 and len({s.seed for s in specs}) == 27
+    assert all(dict(s.overrides) == {"snr_arc_range": (70.0, 200.0)} for s in specs)
+    assert suite_specs("paper27", snr_arc_range=None)[0].overrides == ()
     assert {(s.case, s.configuration, s.p_min) for s in specs} == {
         (c, k, p) for c in ("baseline", "multipoles", "subhalo")
         for k in ("cross", "cusp", "fold") for p in (400.0, 700.0, 900.0)}

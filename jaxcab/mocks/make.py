@@ -195,6 +195,8 @@ def make_mock(
     source: str = "real",
     psf=None,
     lens_light=None,
+    snr_arc_range: tuple[float, float] | None = None,
+    max_draws: int = 50,
     **overrides,
 ) -> Mock:
     """One mock quad of ``case`` ("baseline", "multipoles", "multipoles_physical" (Appendix C's
@@ -220,7 +222,20 @@ def make_mock(
     lens light is unlensed, in ``model`` and ``data`` (not in ``arc_model``), counts as noise
     in P_min and SNR_arc, and its parameters (absolute ``amp``) are in
     ``settings["lens_light"]``.
+
+    Rejection: a system whose images cannot be given disjoint cutouts (two images a few
+    pixels apart, a source on a caustic) is drawn again (lens, source, subhalo, host: the
+    random stream goes on), and so is one whose SNR_arc falls outside ``snr_arc_range=(lo,
+    hi)`` where given (the paper's suite has 70 < SNR_arc < 200); after ``max_draws``
+    draws, ``ValueError``. A mock accepted at the first draw does not depend on these
+    options; ``settings["draws"]`` counts the draws.
     """
+    if snr_arc_range is not None:
+        lo, hi = (float(v) for v in snr_arc_range)
+        if not (0 <= lo < hi):
+            raise ValueError(f"snr_arc_range must be (lo, hi) with 0 <= lo < hi, got "
+                             f"{snr_arc_range!r}")
+        snr_arc_range = (lo, hi)
     if case not in CASES:
         raise ValueError(f"case must be one of {CASES}, got {case!r}")
     if configuration is not None and configuration not in CONFIGURATIONS:
@@ -238,68 +253,80 @@ def make_mock(
     rng = np.random.default_rng(seed)
 
     lens_case = "baseline" if case == "subhalo" else case
-    lens_params = sample_lens_params(rng, lens_case, **lens_overrides)
-    ll_specs = _lens_light_specs(lens_light, lens_params, settings["theta_E"], seed)
-    smooth = lens_params.lens()
-    sample = sample_source_in_caustic(smooth, rng, configuration)
-    x_img, y_img = np.asarray(sample.images.x), np.asarray(sample.images.y)
-    beta = np.array([sample.beta_x, sample.beta_y])
-
-    subhalo = None
-    lens = smooth
-    if case == "subhalo":
-        subhalo = sample_subhalo(rng, smooth, x_img, y_img)
-        lens = smooth + subhalo.lens()
-
-    if source == "real":
-        host = draw_real_galaxy(rng, amp=1.0, center_x=beta[0], center_y=beta[1],
-                                size_scale=settings["source_size_scale"])
-    else:
-        host = draw_cosmos_sersic(rng, amp=1.0, center_x=beta[0], center_y=beta[1],
-                                  size_scale=settings["source_size_scale"])
-
-    fwhm = _source_fwhm_arcsec(Z_SOURCE)
-    mu_point = np.asarray(magnification(smooth, x_img, y_img))
-    mu_smooth = np.asarray(finite_source_magnification(smooth, x_img, y_img, fwhm))
-    mu_obs = (np.asarray(finite_source_magnification(lens, x_img, y_img, fwhm))
-              if subhalo is not None else mu_smooth)
-    cab = curved_arc_quantities(smooth, x_img, y_img)
-    cab = type(cab)(*(np.asarray(v) for v in cab))
-
     frame = PixelGrid(settings["n_pix"], settings["n_pix"], settings["pixel_scale"])
     noise = NoiseModel(settings["sigma_bkg"], settings["t_exp"])
-    cutouts = make_cutouts(frame, x_img, y_img, size=settings["cutout_size"])
-    ps_amp = settings["quasar_flux"] * mu_obs
-    quasars = PointSources(x_img, y_img, ps_amp)
-    key = jax.random.PRNGKey(seed)
-    sim_kw = dict(key=key, supersampling=settings["supersampling"])
+    rejected: list[str] = []
+    for _ in range(max_draws):
+        lens_params = sample_lens_params(rng, lens_case, **lens_overrides)
+        ll_specs = _lens_light_specs(lens_light, lens_params, settings["theta_E"], seed)
+        smooth = lens_params.lens()
+        sample = sample_source_in_caustic(smooth, rng, configuration)
+        x_img, y_img = np.asarray(sample.images.x), np.asarray(sample.images.y)
+        beta = np.array([sample.beta_x, sample.beta_y])
+        try:
+            cutouts = make_cutouts(frame, x_img, y_img, size=settings["cutout_size"])
+        except ValueError as err:  # images too close to separate (a source on the caustic)
+            rejected.append(f"cutouts: {err}")
+            continue
 
-    unit = simulate_image(lens, host.light(), quasars, frame, psf, noise, **sim_kw)
-    delta_ref = reference_precision(frame.pixel_scale, settings["psf_sigma"])
-    arcs = _arc_cutouts(unit, cutouts, frame, x_img, y_img, cab)
-    amp = amplitude_for_p_min(p_min, arcs, delta_ref, noise)
-    ll_light = None
-    if ll_specs is not None:
-        # lens-light amplitudes relative to the arc at this amplitude, then P_min re-tuned
-        # with the lens light as noise
-        ll_amps = _lens_light_amplitudes(ll_specs, cutouts, frame, psf, unit.supersampling,
-                                         unit.margin, amp * np.asarray(unit.arc_model))
-        ll_light = _lens_light_profile(ll_specs, ll_amps)
-        ll_img = render_arc(None, ll_light, frame, psf, unit.supersampling, unit.margin)
-        arcs = _arc_cutouts(unit, cutouts, frame, x_img, y_img, cab, extra_fixed=ll_img)
-        amp = amplitude_for_p_min(p_min, arcs, delta_ref, noise, initial=amp)
-        ll_specs = [{k: v for k, v in sp.items() if k != "arc_ratio"} | {"amp": float(a)}
-                    for sp, a in zip(ll_specs, ll_amps, strict=True)]
-    host = dataclasses.replace(host, amp=host.amp * amp)
-    sim = simulate_image(lens, host.light(), quasars, frame, psf, noise, lens_light=ll_light,
-                         **sim_kw)
+        subhalo = None
+        lens = smooth
+        if case == "subhalo":
+            subhalo = sample_subhalo(rng, smooth, x_img, y_img)
+            lens = smooth + subhalo.lens()
 
-    arcs = _arc_cutouts(sim, cutouts, frame, x_img, y_img, cab,
-                        extra_fixed=None if ll_light is None else sim.lens_light_model)
-    p_tots = np.array([float(p_tot(a.x, a.y, a.s_arc, a.s_arc + a.s_fixed, a.cab, a.image_xy,
-                                   delta_ref, noise)) for a in arcs])
-    arc_model, model = np.asarray(sim.arc_model), np.asarray(sim.model)
-    snr = float(snr_arc(arc_model, model, noise))  # over the whole frame, as in Appendix A
+        if source == "real":
+            host = draw_real_galaxy(rng, amp=1.0, center_x=beta[0], center_y=beta[1],
+                                    size_scale=settings["source_size_scale"])
+        else:
+            host = draw_cosmos_sersic(rng, amp=1.0, center_x=beta[0], center_y=beta[1],
+                                      size_scale=settings["source_size_scale"])
+
+        fwhm = _source_fwhm_arcsec(Z_SOURCE)
+        mu_point = np.asarray(magnification(smooth, x_img, y_img))
+        mu_smooth = np.asarray(finite_source_magnification(smooth, x_img, y_img, fwhm))
+        mu_obs = (np.asarray(finite_source_magnification(lens, x_img, y_img, fwhm))
+                  if subhalo is not None else mu_smooth)
+        cab = curved_arc_quantities(smooth, x_img, y_img)
+        cab = type(cab)(*(np.asarray(v) for v in cab))
+
+        ps_amp = settings["quasar_flux"] * mu_obs
+        quasars = PointSources(x_img, y_img, ps_amp)
+        key = jax.random.PRNGKey(seed)
+        sim_kw = dict(key=key, supersampling=settings["supersampling"])
+
+        unit = simulate_image(lens, host.light(), quasars, frame, psf, noise, **sim_kw)
+        delta_ref = reference_precision(frame.pixel_scale, settings["psf_sigma"])
+        arcs = _arc_cutouts(unit, cutouts, frame, x_img, y_img, cab)
+        amp = amplitude_for_p_min(p_min, arcs, delta_ref, noise)
+        ll_light = None
+        if ll_specs is not None:
+            # lens-light amplitudes relative to the arc at this amplitude, then P_min re-tuned
+            # with the lens light as noise
+            ll_amps = _lens_light_amplitudes(ll_specs, cutouts, frame, psf, unit.supersampling,
+                                             unit.margin, amp * np.asarray(unit.arc_model))
+            ll_light = _lens_light_profile(ll_specs, ll_amps)
+            ll_img = render_arc(None, ll_light, frame, psf, unit.supersampling, unit.margin)
+            arcs = _arc_cutouts(unit, cutouts, frame, x_img, y_img, cab, extra_fixed=ll_img)
+            amp = amplitude_for_p_min(p_min, arcs, delta_ref, noise, initial=amp)
+            ll_specs = [{k: v for k, v in sp.items() if k != "arc_ratio"} | {"amp": float(a)}
+                        for sp, a in zip(ll_specs, ll_amps, strict=True)]
+        host = dataclasses.replace(host, amp=host.amp * amp)
+        sim = simulate_image(lens, host.light(), quasars, frame, psf, noise, lens_light=ll_light,
+                             **sim_kw)
+
+        arcs = _arc_cutouts(sim, cutouts, frame, x_img, y_img, cab,
+                            extra_fixed=None if ll_light is None else sim.lens_light_model)
+        p_tots = np.array([float(p_tot(a.x, a.y, a.s_arc, a.s_arc + a.s_fixed, a.cab, a.image_xy,
+                                       delta_ref, noise)) for a in arcs])
+        arc_model, model = np.asarray(sim.arc_model), np.asarray(sim.model)
+        snr = float(snr_arc(arc_model, model, noise))  # over the whole frame, as in Appendix A
+        if snr_arc_range is None or snr_arc_range[0] <= snr <= snr_arc_range[1]:
+            break
+        rejected.append(f"SNR_arc {snr:.1f} outside {snr_arc_range}")
+    else:
+        raise ValueError(f"make_mock: no acceptable system in {max_draws} source draws "
+                         f"(seed {seed}); last rejection: {rejected[-1]}")
 
     truth = Truth(
         lens_params=lens_params, subhalo=subhalo, source=host,
@@ -315,7 +342,9 @@ def make_mock(
     if ll_specs is not None:
         settings["lens_light"] = ll_specs
     settings.update(source=source, z_lens=Z_LENS, z_source=Z_SOURCE, source_fwhm_arcsec=fwhm,
-                    p_min_target=float(p_min), requested_configuration=configuration)
+                    p_min_target=float(p_min), requested_configuration=configuration,
+                    snr_arc_range=None if snr_arc_range is None else list(snr_arc_range),
+                    draws=len(rejected) + 1)
     return Mock(
         data=np.asarray(sim.data), model=model, arc_model=arc_model,
         point_source_model=np.asarray(sim.point_source_model),

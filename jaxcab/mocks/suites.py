@@ -13,6 +13,8 @@ PAPER27_CASES = ("baseline", "multipoles", "subhalo")
 PAPER27_CONFIGURATIONS = ("cross", "cusp", "fold")
 PAPER27_P_MIN = (400.0, 700.0, 900.0)
 HIGH_SNR_P_MIN = 5e5
+#: SNR_arc range of the paper's 27 mocks (§3.1.3: 70 < SNR_arc < 200)
+PAPER27_SNR_ARC = (70.0, 200.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,7 +44,17 @@ def suite_specs(name: str, seed: int = 0, n: int | None = None, *, case: str = "
     900} (``n`` must be None or 27); ``"high_snr"``: ``n`` (default 100) mocks of ``case`` with an
     elliptical Sérsic host from the COSMOS fits and P_min = 5e5 (Appendix C; use
     ``case="multipoles_physical"`` for the a4 ~ N(0, 0.01) rows). Mock ``k`` has seed
-    ``1000 seed + k``; ``overrides`` go to every mock (e.g. ``cutout_size=50``)."""
+    ``1000 seed + k``; ``overrides`` go to every mock (e.g. ``cutout_size=50``). The paper27
+    mocks are drawn with ``snr_arc_range=PAPER27_SNR_ARC`` (70-200, the paper's range;
+    without it about a quarter of the draws land above 200: systems whose faintest image is
+    barely magnified need a bright host to reach P_min there); pass ``snr_arc_range=None``
+    to turn it off."""
+    if name == "paper27":
+        overrides.setdefault("snr_arc_range", PAPER27_SNR_ARC)
+        if overrides["snr_arc_range"] is None:
+            del overrides["snr_arc_range"]
+        else:
+            overrides["snr_arc_range"] = tuple(float(v) for v in overrides["snr_arc_range"])
     ov = tuple(sorted(overrides.items()))
     if name == "paper27":
         if n not in (None, 27):
