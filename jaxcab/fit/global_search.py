@@ -286,13 +286,14 @@ def _unique(cands: PointSourceCandidates, min_distance: float, n_max: int) -> np
 def search_starts(setup: MacroModel, problem, data, positions, x_images, y_images, *,
                   n_starts: int, n_candidates: int = 64, n_scored: int = 16, seed: int = 0,
                   prior_width: float = 10.0, min_distance: float = 0.02,
-                  scale_range: tuple[float, float] = (1 / 3, 3.0)):
+                  scale_range: tuple[float, float] = (1 / 3, 3.0), extra=None):
     """Stages 1-3 of the module docstring: ``(params0, u_starts, info)`` with ``params0``
     the best-scored candidate (constrained; the preconditioner's centre), ``u_starts``
     ``(n_starts, n)`` and a :class:`SearchInfo`. Up to ``n_scored`` distinct candidates are
     scored with the full loss on the first data set (``data``: a
     :class:`~jaxcab.likelihood.problem.CutoutData`). The generic source: R_sersic = 0.13
-    theta_E (0.2" at theta_E = 1.5"), n = 1, q = 0.9, beta = R / 2."""
+    theta_E (0.2" at theta_E = 1.5"), n = 1, q = 0.9, beta = R / 2. ``extra``: entries
+    added to every candidate (the lens-light guess of a set-up with lens light)."""
     x, y = check_image_positions(x_images, y_images)
     cands = point_source_candidates(x, y, n_candidates=n_candidates, seed=seed,
                                     sigma=float(positions.sigma))
@@ -306,7 +307,8 @@ def search_starts(setup: MacroModel, problem, data, positions, x_images, y_image
     space = setup.space
     u_all, scores = [], []
     for i in uniq:
-        u = space.to_unconstrained(candidate_params(setup, cands, int(i), x, y, R_sersic=r_s))
+        p = {**candidate_params(setup, cands, int(i), x, y, R_sersic=r_s), **(extra or {})}
+        u = space.to_unconstrained(p)
         loss, _ = _value_and_grad(setup, problem, positions, prior_width, u, u, d[0], var[0],
                                   f0, data.noise)
         u_all.append(np.asarray(u))

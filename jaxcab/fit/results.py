@@ -37,8 +37,10 @@ from jaxcab.fit.models import (
     MacroModel,
     cab_magnifications,
     cab_model_from_lens,
+    lens_light_params,
     macro_params,
     source_params,
+    with_lens_light,
 )
 from jaxcab.fit.optimise import Optimisation, minimise
 from jaxcab.fit.resample import residual_realizations
@@ -192,6 +194,39 @@ def _make_data(mock, problem, images):
                      noise_map=np.broadcast_to(rms_stack, images.shape))
 
 
+def lens_light_components(mock, lens_light="auto", image_positions=None) -> list[dict] | None:
+    """The lens-light components a fit models (their values: the initial guess).
+
+    ``"auto"``: a :class:`Mock` made with lens light -> its true components
+    (``settings["lens_light"]``); anything else -> none. ``None``, ``False`` or 0: none. An
+    integer L >= 1: L generic elliptical Sérsics at the frame origin (the lens centre by
+    convention), R_sersic = (0.5, 0.15, 1.5, ...) x the images' mean distance from it, n = 4,
+    q = 0.9. A list of dicts (``R_sersic``, ``n_sersic``, ``q``, ``phi``, optional
+    ``center_x``, ``center_y`` default 0): as given."""
+    if isinstance(lens_light, str):
+        if lens_light != "auto":
+            raise ValueError(f"lens_light must be 'auto', None, an int or a list of dicts, "
+                             f"got {lens_light!r}")
+        comps = mock.settings.get("lens_light") if isinstance(mock, Mock) else None
+        return [dict(c) for c in comps] if comps else None
+    if lens_light is None or lens_light is False or (
+            isinstance(lens_light, int | np.integer) and lens_light == 0):
+        return None
+    if isinstance(lens_light, int | np.integer) and not isinstance(lens_light, bool):
+        if lens_light < 0:
+            raise ValueError(f"lens_light must be >= 0 components, got {lens_light}")
+        x, y = _quasar_positions(mock) if image_positions is None else image_positions
+        r = float(np.mean(np.hypot(np.asarray(x), np.asarray(y))))
+        factors = [0.5, 0.15, 1.5, 0.05, 4.0]
+        return [dict(R_sersic=factors[k % 5] * r, n_sersic=4.0, q=0.9, phi=0.0,
+                     center_x=0.0, center_y=0.0) for k in range(int(lens_light))]
+    if isinstance(lens_light, list | tuple) and lens_light and all(
+            isinstance(c, dict) for c in lens_light):
+        return [{"center_x": 0.0, "center_y": 0.0, **c} for c in lens_light]
+    raise ValueError(f"lens_light must be 'auto', None, an int or a list of dicts, got "
+                     f"{lens_light!r}")
+
+
 def _quasar_positions(mock) -> tuple[np.ndarray, np.ndarray]:
     """The measured image positions: an Observation's, or the mock's true ones."""
     if isinstance(mock, Observation):
@@ -236,6 +271,7 @@ def fit_macromodel(
     polish: bool = True,
     sample: bool = False,
     sample_options: dict | None = None,
+    lens_light="auto",
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
@@ -254,7 +290,10 @@ def fit_macromodel(
     images (arcsec; default the mock's): they seed the point sources and the search.
     ``sigma_astro``: rms of the image-position term (arcsec). ``sample``: NUTS from the
     best fit (:func:`~jaxcab.fit.sample.sample_posterior`, options ``sample_options``) fills
-    ``covariance``, ``sigma``, ``sigma_std``, ``posterior``. Other keywords go to
+    ``covariance``, ``sigma``, ``sigma_std``, ``posterior``. ``lens_light``: the deflector's
+    light, elliptical Sérsics solved linearly with the other amplitudes (see
+    :func:`lens_light_components`; default ``"auto"``: modelled on a mock made with it, its
+    true shapes as the initial guess for every ``init``). Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise`.
     """
     if model not in MODELS:
@@ -264,6 +303,9 @@ def fit_macromodel(
     if image_positions is None:
         image_positions = _quasar_positions(mock)
     x_obs, y_obs = check_image_positions(*image_positions)
+    comps = lens_light_components(mock, lens_light, (x_obs, y_obs))
+    if comps is not None:
+        setup = dataclasses.replace(setup, n_lens_light=len(comps))
     positions = ImagePositions(sigma_astro)
     key = jax.random.PRNGKey(seed)
     info, u_starts = None, None
@@ -271,7 +313,8 @@ def fit_macromodel(
         params0, u_starts, info = search_starts(
             setup, problem, data, positions, x_obs, y_obs, n_starts=n_starts,
             n_candidates=n_candidates, seed=seed,
-            prior_width=minimise_options.get("prior_width", 10.0))
+            prior_width=minimise_options.get("prior_width", 10.0),
+            extra=None if comps is None else lens_light_params(comps))
     elif isinstance(init, str):
         if init != "truth":
             raise ValueError(f"init must be None, 'truth' or a parameter dict, got {init!r}")
@@ -279,8 +322,12 @@ def fit_macromodel(
         # the truth's lens and source with the measured image positions
         params0 = macro_params(t.lens_params, _truth_source(mock), x_obs, y_obs,
                                multipoles=setup.multipoles)
+        if comps is not None:
+            params0.update(lens_light_params(comps))
     elif isinstance(init, dict):
         params0 = dict(init)
+        if comps is not None and not any(k.startswith("lens_light_") for k in params0):
+            params0.update(lens_light_params(comps))
         setup.space.validate(params0)  # names, shapes, domains, finite: ValueError
     else:
         raise ValueError(f"init must be None, 'truth' or a parameter dict, got {init!r}")
@@ -354,11 +401,27 @@ def _macro_result(setup: MacroModel, opt: Optimisation,
     )
 
 
-def cab_init(mock: Mock, init) -> tuple[CABModel, dict]:
+def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     """``(CABModel, params)`` from ``init``: ``"truth"`` (the CAB quantities of the mock's
     smooth lens at the true image positions, the true source), a :class:`FitResult` (of the
     fitted macro lens at the fitted image positions, its source: the paper's advice), or a
-    ``(CABModel, params)`` pair given as is."""
+    ``(CABModel, params)`` pair given as is. Lens light: a :class:`FitResult` passes on its
+    fitted lens light (``lens_light="auto"``); otherwise see
+    :func:`lens_light_components`."""
+    model, params = _cab_init(mock, init)
+    if isinstance(init, FitResult) and init.model.n_lens_light and lens_light == "auto":
+        ll = {k: jnp.asarray(v) for k, v in init.params.items() if k.startswith("lens_light_")}
+        return dataclasses.replace(model, n_lens_light=init.model.n_lens_light), {
+            **params, **ll}
+    if isinstance(init, tuple) and lens_light == "auto":
+        return model, params
+    comps = lens_light_components(mock, lens_light)
+    if comps is None:
+        return model, params
+    return with_lens_light(model, params, comps)
+
+
+def _cab_init(mock: Mock, init) -> tuple[CABModel, dict]:
     if isinstance(init, str):
         if init != "truth":
             raise ValueError(f"init must be 'truth', a FitResult or (CABModel, params), "
@@ -392,6 +455,7 @@ def fit_cab(
     sample_options: dict | None = None,
     sigma_s: float = DEFAULT_SIGMA_S,
     c: float | None = None,
+    lens_light="auto",
     **minimise_options: Any,
 ) -> CABResult:
     """CAB fits of ``n_realizations`` noise realisations of the mock's noiseless model
@@ -404,7 +468,8 @@ def fit_cab(
     converged realisation for Sigma_MCMC, then the budget of
     :func:`~jaxcab.fit.sample.cab_uncertainty` with ``sigma_s`` and ``c`` (default: the
     paper's baseline 0.030 and c = sqrt(0.24) sigma_s; re-estimate them with high-SNR mocks of
-    your set-up). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
+    your set-up). ``lens_light``: see :func:`cab_init` (one global lens light, evaluated in
+    every cutout). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
     """
     if images is None:
         if n_realizations < 1:
@@ -427,7 +492,7 @@ def fit_cab(
     if images.ndim == 2:
         images = images[None]
     mock, problem, data = _problem_and_data(mock_or_data, images)
-    setup, params0 = cab_init(mock, init)
+    setup, params0 = cab_init(mock, init, lens_light)
     opt = minimise(setup, problem, data, params0, n_starts=n_starts,
                    key=jax.random.PRNGKey(seed), max_steps=max_steps, **minimise_options)
     params = jax.vmap(setup.space.to_constrained)(jnp.asarray(opt.u_best))
