@@ -92,7 +92,7 @@ from jaxcab.imaging.noise import variance
 from jaxcab.lensing import magnification
 from jaxcab.likelihood.design import design_matrix, render_cutouts, with_amplitudes
 from jaxcab.likelihood.imaging import log_likelihood
-from jaxcab.likelihood.positions import ImagePositions, image_position_chi2
+from jaxcab.likelihood.positions import ImagePositions, image_position_residuals
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem, make_data, problem_for
 from jaxcab.stats import PAIR_LABELS, log_flux_ratios
 
@@ -283,9 +283,10 @@ def fisher_information(
     The amplitudes are solved against ``data`` (as the likelihood does); ``J`` is taken at
     fixed amplitudes by forward-mode autodiff over all cutout pixels, the padded ones
     weighted 0. ``C``: the model-based variance of the solved model, or the data's fixed
-    variance (noise map). ``positions``: the image-position term of the fits, whose exact
-    Hessian (``jax.hessian`` of ``chi²/2``; equal to its Gauss-Newton Fisher information
-    where the images map to one source point, as at the truth) is added.
+    variance (noise map). ``positions``: the image-position term of the fits, whose
+    Gauss-Newton curvature ``J_r^T J_r`` (the Fisher information of ``chi²/2``, ``r`` its
+    residuals; its exact Hessian where the images map to one source point, as at the truth)
+    is added.
     """
     TRACE_COUNT[type(setup).__name__] += 1
     space = setup.space
@@ -311,11 +312,14 @@ def fisher_information(
     n = space.size
     h_pos = jnp.zeros((n, n))
     if positions is not None:
-        def half_chi2(vec):
+        def residuals(vec):
             lens, _, ps = setup.build(space.split(vec))
-            return 0.5 * sum(image_position_chi2(lens, ps, positions))
+            return image_position_residuals(lens, ps, positions)
 
-        h_pos = jax.hessian(half_chi2)(v)
+        # Gauss-Newton: the Fisher information of the term (its exact Hessian needs fourth
+        # derivatives of the potential: minutes to compile with multipoles)
+        jr = jax.jacfwd(residuals)(v)
+        h_pos = jr.T @ jr
     fr_fn = _log_flux_ratio_fn(setup)
     return FisherParts(0.5 * (full + full.T), 0.5 * (h_pos + h_pos.T), jax.jacfwd(fr_fn)(v),
                        fr_fn(v), amps, m.reshape(problem.shape))

@@ -38,6 +38,7 @@ from jaxcab.likelihood.positions import (
     DEFAULT_SIGMA_ASTRO,
     ImagePositions,
     image_position_chi2,
+    image_position_residuals,
     source_positions,
 )
 from jaxcab.likelihood.problem import (
@@ -64,6 +65,7 @@ __all__ = [
     "SourceAndLensLight",
     "design_matrix",
     "image_position_chi2",
+    "image_position_residuals",
     "log_likelihood",
     "make_data",
     "make_problem",

@@ -96,10 +96,13 @@ def source_positions(
     return bx, by, jac
 
 
-def image_position_chi2(
+def image_position_residuals(
     lens: LensProfile | PerCutout, point_sources: PointSources, positions: ImagePositions
-) -> tuple[Float[Array, ""], Float[Array, ""]]:
-    """``(chi²_src, chi²_obs)`` of the module docstring (``chi²_obs = 0`` without a prior)."""
+) -> Float[Array, " m"]:
+    """The residual vector ``r`` of the term, ``sum(r²) = chi²_src + chi²_obs``: the
+    image-plane offsets ``A_i^-T delta_i / sigma`` (x then y of every image), then, with a
+    prior, ``(theta_i - theta_obs_i) / sigma_obs``. Its Jacobian gives the Gauss-Newton
+    (Fisher) curvature ``2 J^T J`` of the chi², exact where the residuals vanish."""
     bx, by, jac = source_positions(lens, point_sources)
     dx, dy = jnp.mean(bx) - bx, jnp.mean(by) - by
     a, b, c, d = jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], jac[:, 1, 1]
@@ -107,14 +110,24 @@ def image_position_chi2(
     # A^-T delta = [[d, -c], [-b, a]] delta / det
     ux = (d * dx - c * dy) / det
     uy = (-b * dx + a * dy) / det
-    chi2_src = jnp.sum(ux**2 + uy**2) / positions.sigma**2
+    r_src = jnp.concatenate([ux, uy]) / positions.sigma
     if positions.x_obs is None:
-        return chi2_src, jnp.zeros(())
+        return r_src
     if positions.x_obs.shape != point_sources.x.shape:
         raise ValueError(
             f"{positions.x_obs.shape[0]} measured positions for {point_sources.n_linear} "
             "point sources"
         )
     s_obs = positions.sigma if positions.sigma_obs is None else positions.sigma_obs
-    r2 = (point_sources.x - positions.x_obs) ** 2 + (point_sources.y - positions.y_obs) ** 2
-    return chi2_src, jnp.sum(r2) / s_obs**2
+    r_obs = jnp.concatenate([point_sources.x - positions.x_obs,
+                             point_sources.y - positions.y_obs]) / s_obs
+    return jnp.concatenate([r_src, r_obs])
+
+
+def image_position_chi2(
+    lens: LensProfile | PerCutout, point_sources: PointSources, positions: ImagePositions
+) -> tuple[Float[Array, ""], Float[Array, ""]]:
+    """``(chi²_src, chi²_obs)`` of the module docstring (``chi²_obs = 0`` without a prior)."""
+    r = image_position_residuals(lens, point_sources, positions)
+    n_src = 2 * point_sources.x.shape[0]
+    return jnp.sum(r[:n_src] ** 2), jnp.sum(r[n_src:] ** 2)
