@@ -20,6 +20,7 @@ overrides (a row of Table sys_uncert, say)::
     n = 100
     seed = 0
     case = "baseline"
+    p_min = 5e4            # optional (high_snr): instead of the suite's 5e5
     [group.mock]
     cutout_size = 40
 
@@ -62,7 +63,7 @@ FIT_DEFAULTS: dict[str, Any] = dict(
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
-_GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit"}
+_GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
 _LABEL = re.compile(r"^[A-Za-z0-9_.+-]+$")
 
@@ -206,6 +207,12 @@ def parse_spec(text: str) -> CampaignSpec:
                 raise ValueError(f"{where}: cases (paper27 suite only) must be a non-empty "
                                  f"list from {PAPER27_CASES}, got {cases!r}")
             specs = [s for s in specs if s.case in cases]
+        p_min = g.get("p_min")
+        if p_min is not None:
+            if suite != "high_snr" or not isinstance(p_min, int | float) or not p_min > 0:
+                raise ValueError(f"{where}: p_min (high_snr suite only) must be a number > 0, "
+                                 f"got {p_min!r}")
+            specs = [dataclasses.replace(s, p_min=float(p_min)) for s in specs]
         if source is not None:
             if source not in ("real", "sersic"):
                 raise ValueError(f"{where}: mock.source must be 'real' or 'sersic'")

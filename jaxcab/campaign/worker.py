@@ -10,7 +10,8 @@ returns a JSON-ready dict (lists and floats only), the record that the store kee
   ``F_obs`` (6,) with the subhalo, the EPL ``t``, ``gamma_ext``, ``q``, multipole ``a4``;
 - ``fits[method]`` for each method: ``F_pred`` (6,), ``cov`` (6, 6) or None, ``sigma`` (6,) or
   None, ``sigma_kind``, ``converged``, timings; CAB also ``n_converged``,
-  ``n_realizations``, ``per_realization`` (N_s, 6), ``init``;
+  ``n_realizations``, ``per_realization`` (N_s, 6), ``init``, ``loss`` (N_s,: the best
+  -log L + prior of each realisation, ~chi²/2), ``loss_start``, ``n_pixels``;
 - ``timings``: ``mock_s``, ``total_s``, per fit ``time_s``.
 
 Uncertainties. ``sample = true``: the paper's (NUTS; macromodel sigma = half-width of the
@@ -71,6 +72,7 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
 
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     from jaxcab.fit.results import fit_cab
+    from jaxcab.likelihood.problem import problem_for
     from jaxcab.stats import systematic_covariance_matrix
 
     sigma_s = float(fit["sigma_s"])
@@ -90,6 +92,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     return {"F_pred": r.log_flux_ratios.tolist(), "cov": cov, "sigma": _sigma(cov),
             "sigma_kind": kind, "converged": bool(ok.any()), "n_converged": int(ok.sum()),
             "n_realizations": int(ok.size), "per_realization": r.per_realization.tolist(),
+            "loss": np.min(r.losses, axis=1).tolist(), "loss_start": float(r.loss_start),
+            "n_pixels": int(problem_for(mock).n_pixels),
             "init": init_name, "compile_s": r.compile_s, "run_s": r.run_s,
             "time_s": time.perf_counter() - t0}
 

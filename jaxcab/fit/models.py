@@ -218,6 +218,10 @@ class MacroModel(eqx.Module):
                 shapes[f"multipole_{m}"] = (2,)
         return ParameterSpace.create(tr, shapes)
 
+    def gauge_penalty(self, u, u_ref):
+        """No exact degeneracy to fix (see :meth:`CABModel.gauge_penalty`): 0."""
+        return jnp.zeros(())
+
     def lens(self, params: Params):
         q, phi = q_phi_from_ellipticity(params["e_lens"])
         cx, cy = params["center_lens"][0], params["center_lens"][1]
@@ -267,6 +271,11 @@ def macro_params(lens_params, source: Params, x_images, y_images, *, multipoles:
 
 
 # ----------------------------------------------------------------------------------- CAB
+#: rms of the CAB gauge term (mean log|lambda_rad| about the initial guess): see
+#: :meth:`CABModel.gauge_penalty`
+CAB_GAUGE_WIDTH = 1e-3
+
+
 def _signs_of(values) -> np.ndarray:
     v = np.asarray(values, dtype=float)
     if np.any(~np.isfinite(v)) or np.any(v == 0):
@@ -337,6 +346,16 @@ class CABModel(eqx.Module):
         tr.update(ll_tr)
         shapes.update(ll_shapes)
         return ParameterSpace.create(tr, shapes)
+
+    def gauge_penalty(self, u, u_ref):
+        """The CAB likelihood and flux ratios are exactly flat along the source-plane scaling
+        (all lambda x s, the source / s about ``quasar_source``;
+        :func:`~jaxcab.fit.fisher.cab_scaling_direction`): this term pins the mean
+        log|lambda_rad| at ``u_ref``'s (rms ``CAB_GAUGE_WIDTH``), so the optimiser and the
+        sampler do not drift along it (unbounded, it let BFGS scale the lambdas by 0.03 and
+        the source by 35 on high-SNR mocks); it does not change the flux ratios."""
+        sl = self.space.slices()["lambda_rad"]
+        return 0.5 * ((jnp.mean(u[sl]) - jnp.mean(u_ref[sl])) / CAB_GAUGE_WIDTH) ** 2
 
     def lens(self, params: Params) -> PerCutout:
         x0, y0 = params["ps_x"], params["ps_y"]

@@ -58,7 +58,7 @@ def _loss_u(model, problem, positions, prior_width, u_ref, u, d, var, fixed, noi
     lens, src, ps = model.build(params)
     res = log_likelihood(problem, CutoutData(d, var, noise, fixed), lens, src, ps,
                          positions=positions)
-    prior = 0.5 * jnp.sum(((u - u_ref) / prior_width) ** 2)
+    prior = 0.5 * jnp.sum(((u - u_ref) / prior_width) ** 2) + model.gauge_penalty(u, u_ref)
     return -res.log_likelihood + prior
 
 
