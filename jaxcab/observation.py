@@ -229,10 +229,14 @@ def find_quasar_images(
     *,
     min_separation: float = DEFAULT_MIN_SEPARATION,
     mask: np.ndarray | None = None,
+    exclude_radius: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions ``(x, y)`` (arcsec, each (n,)) of the ``n`` brightest point-like peaks of
     ``image``, labelled by the module docstring's rule (brightest first, then
-    counter-clockwise about their centroid). ``mask`` (ny, nx) bool: where to look."""
+    counter-clockwise about their centroid). ``mask`` (ny, nx) bool: where to look.
+    ``exclude_radius`` (arcsec): peaks closer than this to (0, 0), the lens centre by the
+    convention of the arcsec grid, are ignored: the deflector's light peaks there (a Sérsic core of
+    n ~ 4 is as sharp as the PSF), no quad image does; 0 turns it off."""
     image = np.asarray(image, dtype=np.float64)
     if image.shape != frame.shape:
         raise ValueError(f"image shape {image.shape} differs from the frame's {frame.shape}")
@@ -246,6 +250,12 @@ def find_quasar_images(
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != image.shape:
             raise ValueError(f"mask shape {mask.shape} differs from the image's {image.shape}")
+    if not (np.isfinite(exclude_radius) and exclude_radius >= 0):
+        raise ValueError(f"exclude_radius must be >= 0 arcsec, got {exclude_radius!r}")
+    if exclude_radius > 0:
+        gx, gy = (np.asarray(v) for v in frame.coordinates())
+        far = np.hypot(gx, gy) >= exclude_radius
+        mask = far if mask is None else mask & far
     r = max(1, int(np.ceil(min_separation / frame.pixel_scale)))
     rows, cols = np.nonzero(_local_maxima(image, r, mask))
     if len(rows) < n:

@@ -53,3 +53,34 @@ def test_macro_lens_light_is_passed_to_cab(mock):
                                   macro.params["lens_light_R_sersic"])
     setup0, params0 = cab_init(mock, macro, lens_light=None)
     assert setup0.n_lens_light == 0 and "lens_light_e" not in params0
+
+
+def test_fisher_forecast_models_the_lens_light(mock):
+    """The Fisher forecast at the truth of a mock with lens light includes its parameters
+    (and their amplitudes): the forecast flux-ratio errors grow, none is NaN."""
+    from jaxcab.fit.fisher import fisher_forecast
+
+    fc = fisher_forecast(mock, "truth", "macro")
+    assert "lens_light_R_sersic[0]" in fc.parameter_names
+    assert np.all(np.isfinite(fc.sigma)) and np.all(fc.sigma > 0)
+
+
+def test_quasar_images_found_next_to_a_bright_lens_galaxy(mock):
+    """The lens light's core is the brightest, sharpest peak of this image; peaks near the
+    lens centre are ignored, so the four quasar images are found (and, without that rule,
+    the core is taken for one)."""
+    from jaxcab.observation import find_quasar_images
+
+    t = mock.truth
+
+    def offsets(**kw):
+        x, y = find_quasar_images(mock.data, mock.frame, **kw)
+        d = np.hypot(x[:, None] - t.x_images[None], y[:, None] - t.y_images[None])
+        return np.min(d, axis=1), np.argmin(d, axis=1)
+
+    d, idx = offsets()
+    assert sorted(idx) == [0, 1, 2, 3] and np.max(d) < 2 * mock.frame.pixel_scale
+    d0, _ = offsets(exclude_radius=0.0)
+    assert np.max(d0) > 1.0  # the galaxy's core, ~theta_E from every image
+    with pytest.raises(ValueError, match="exclude_radius"):
+        find_quasar_images(mock.data, mock.frame, exclude_radius=-1.0)

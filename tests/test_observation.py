@@ -77,7 +77,7 @@ def test_find_quasar_images(mock):
 
 def test_find_quasar_images_errors(mock):
     with pytest.raises(ValueError, match="found 1 peaks"):
-        find_quasar_images(np.pad([[1.0]], ((44, 45), (44, 45))), mock.frame)
+        find_quasar_images(np.pad([[1.0]], ((10, 79), (10, 79))), mock.frame)
     with pytest.raises(ValueError, match="shape"):
         find_quasar_images(np.zeros((3, 3)), mock.frame)
     with pytest.raises(ValueError, match="min_separation"):

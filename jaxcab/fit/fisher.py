@@ -390,7 +390,14 @@ def _problem_and_data(mock_or_data):
 
 
 def _setup_and_params(mock, params, method, model):
-    from jaxcab.fit.results import CABResult, FitResult, _truth_source, cab_init
+    from jaxcab.fit.models import with_lens_light
+    from jaxcab.fit.results import (
+        CABResult,
+        FitResult,
+        _truth_source,
+        cab_init,
+        lens_light_components,
+    )
 
     if isinstance(params, tuple) and len(params) == 2 and isinstance(
             params[0], CABModel | MacroModel):
@@ -413,6 +420,11 @@ def _setup_and_params(mock, params, method, model):
             multi = model.multipoles if isinstance(model, MacroModel) else False
             params = macro_params(t.lens_params, _truth_source(mock), t.x_images, t.y_images,
                                   multipoles=multi)
+            comps = lens_light_components(mock)  # a mock made with lens light: model it
+            if comps is not None:
+                model, params = with_lens_light(
+                    model if isinstance(model, MacroModel) else MacroModel(multipoles=multi),
+                    params, comps)
     if not isinstance(params, Mapping):
         raise ValueError(f"params must be a parameter dict, got {type(params).__name__}")
     if model is None:
