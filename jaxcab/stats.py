@@ -102,6 +102,12 @@ def systematic_covariance(errors: Float[ArrayLike, "n_mock 6"]) -> tuple[float, 
 
     c is returned as sqrt(c²) with the sign of c² (c² < 0 would mean anticorrelation against
     the model's expectation); the PCC is c² / sigma_s² = sign(c) c² / sigma_s².
+
+    Note: errors consistent with four log-magnifications, S = F_true - F_hat with both from
+    magnifications (S_ij = d_i - d_j), give c² / sigma_s² = 1/2 exactly, mock by mock
+    (ETA = B B^T - 2 I for the pair-image incidence matrix B, and (B^T B)² = 4 B^T B): only
+    a 6-D estimate F_hat that is not of that form (e.g. a geometric median of scattered
+    realisations) moves the PCC off 0.5. The paper's Table sys_uncert reports 0.21-0.25.
     """
     s = np.asarray(errors, dtype=float)
     if s.ndim != 2 or s.shape[1] != 6 or s.shape[0] == 0:

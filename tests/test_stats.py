@@ -70,6 +70,20 @@ def test_systematic_covariance_recovers_sigma_s_and_c(rng):
         stats.systematic_covariance(np.ones((3, 5)))
 
 
+def test_pcc_of_magnification_consistent_errors_is_one_half(rng):
+    """An identity of the paper's estimators: errors S = B d coming from four log-magnification
+    errors d (any d, one mock at a time) give c² / sigma_s² = 1/2 exactly (eta = B B^T - 2 I
+    and (B^T B)² = 4 B^T B for the 4-image incidence matrix B)."""
+    b = np.zeros((6, 4))
+    for a, (i, j) in enumerate(stats.PAIRS):
+        b[a, i], b[a, j] = 1.0, -1.0
+    np.testing.assert_array_equal(stats.ETA, b @ b.T - 2 * np.eye(6))
+    for _ in range(5):
+        d = rng.standard_t(2.0, size=(1, 4))  # heavy-tailed, one mock
+        sigma_s, c = stats.systematic_covariance(d @ b.T)
+        assert c**2 / sigma_s**2 == pytest.approx(0.5, rel=1e-12)
+
+
 def test_statistical_covariance_fallback(rng):
     mcmc = np.diag(np.full(6, 0.04**2))
     tight = rng.multivariate_normal(np.zeros(6), mcmc, size=30)
