@@ -72,7 +72,6 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
 
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     from jaxcab.fit.results import fit_cab
-    from jaxcab.likelihood.problem import problem_for
     from jaxcab.stats import systematic_covariance_matrix
 
     sigma_s = float(fit["sigma_s"])
@@ -93,7 +92,7 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
             "sigma_kind": kind, "converged": bool(ok.any()), "n_converged": int(ok.sum()),
             "n_realizations": int(ok.size), "per_realization": r.per_realization.tolist(),
             "loss": np.min(r.losses, axis=1).tolist(), "loss_start": float(r.loss_start),
-            "n_pixels": int(problem_for(mock).n_pixels),
+            "n_pixels": sum(c.ny * c.nx for c in mock.cutouts),
             "init": init_name, "compile_s": r.compile_s, "run_s": r.run_s,
             "time_s": time.perf_counter() - t0}
 

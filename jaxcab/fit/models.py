@@ -283,7 +283,7 @@ def _signs_of(values) -> np.ndarray:
     return np.sign(v)
 
 
-def _as_signs(v) -> Array:
+def _as_float_array(v) -> Array:
     return jnp.asarray(v, jnp.float64)
 
 
@@ -299,11 +299,11 @@ class CABModel(eqx.Module):
     :func:`cab_model_from_lens` or :meth:`from_signs`.
     """
 
-    sign_lambda_rad: Float[Array, " n"] = eqx.field(converter=_as_signs)
-    sign_lambda_tan: Float[Array, " n"] = eqx.field(converter=_as_signs)
-    sign_s_tan: Float[Array, " n"] = eqx.field(converter=_as_signs)
-    quasar_source: Float[Array, " 2"] = eqx.field(
-        default=(0.0, 0.0), converter=lambda v: jnp.asarray(v, jnp.float64))
+    sign_lambda_rad: Float[Array, " n"] = eqx.field(converter=_as_float_array)
+    sign_lambda_tan: Float[Array, " n"] = eqx.field(converter=_as_float_array)
+    sign_s_tan: Float[Array, " n"] = eqx.field(converter=_as_float_array)
+    quasar_source: Float[Array, " 2"] = eqx.field(default=(0.0, 0.0),
+                                                  converter=_as_float_array)
     n_max: int = eqx.field(static=True, default=5)
     n_lens_light: int = eqx.field(static=True, default=0)
 
@@ -312,14 +312,14 @@ class CABModel(eqx.Module):
         if self.quasar_source.shape != (2,):
             raise ValueError(f"CABModel.quasar_source must have shape (2,), got "
                              f"{self.quasar_source.shape}")
-        n = len(self.sign_lambda_rad)
-        if n < 1 or len(self.sign_lambda_tan) != n or len(self.sign_s_tan) != n:
-            raise ValueError("CABModel: one sign per image for lambda_rad, lambda_tan, s_tan")
         for name in ("sign_lambda_rad", "sign_lambda_tan", "sign_s_tan"):
             v = np.asarray(getattr(self, name))
             if v.ndim != 1 or not np.all(np.abs(v) == 1.0):
                 raise ValueError(f"CABModel.{name} must be 1-D and hold +1.0 / -1.0, got "
                                  f"{v.tolist()}")
+        n = len(self.sign_lambda_rad)
+        if n < 1 or len(self.sign_lambda_tan) != n or len(self.sign_s_tan) != n:
+            raise ValueError("CABModel: one sign per image for lambda_rad, lambda_tan, s_tan")
 
     @classmethod
     def from_signs(cls, lambda_rad, lambda_tan, s_tan, quasar_source=(0.0, 0.0), n_max=5,

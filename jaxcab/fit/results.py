@@ -304,6 +304,7 @@ def fit_macromodel(
         image_positions = _quasar_positions(mock)
     x_obs, y_obs = check_image_positions(*image_positions)
     comps = lens_light_components(mock, lens_light, (x_obs, y_obs))
+    ll0 = None if comps is None else lens_light_params(comps)  # the lens-light guess
     if comps is not None:
         setup = dataclasses.replace(setup, n_lens_light=len(comps))
     positions = ImagePositions(sigma_astro)
@@ -314,7 +315,7 @@ def fit_macromodel(
             setup, problem, data, positions, x_obs, y_obs, n_starts=n_starts,
             n_candidates=n_candidates, seed=seed,
             prior_width=minimise_options.get("prior_width", 10.0),
-            extra=None if comps is None else lens_light_params(comps))
+            extra=ll0)
     elif isinstance(init, str):
         if init != "truth":
             raise ValueError(f"init must be None, 'truth' or a parameter dict, got {init!r}")
@@ -322,12 +323,11 @@ def fit_macromodel(
         # the truth's lens and source with the measured image positions
         params0 = macro_params(t.lens_params, _truth_source(mock), x_obs, y_obs,
                                multipoles=setup.multipoles)
-        if comps is not None:
-            params0.update(lens_light_params(comps))
+        params0.update(ll0 or {})
     elif isinstance(init, dict):
         params0 = dict(init)
-        if comps is not None and not any(k.startswith("lens_light_") for k in params0):
-            params0.update(lens_light_params(comps))
+        if not any(k.startswith("lens_light_") for k in params0):
+            params0.update(ll0 or {})
         setup.space.validate(params0)  # names, shapes, domains, finite: ValueError
     else:
         raise ValueError(f"init must be None, 'truth' or a parameter dict, got {init!r}")

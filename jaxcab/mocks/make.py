@@ -255,6 +255,9 @@ def make_mock(
     lens_case = "baseline" if case == "subhalo" else case
     frame = PixelGrid(settings["n_pix"], settings["n_pix"], settings["pixel_scale"])
     noise = NoiseModel(settings["sigma_bkg"], settings["t_exp"])
+    fwhm = _source_fwhm_arcsec(Z_SOURCE)
+    sim_kw = dict(key=jax.random.PRNGKey(seed), supersampling=settings["supersampling"])
+    delta_ref = reference_precision(frame.pixel_scale, settings["psf_sigma"])
     rejected: list[str] = []
     for _ in range(max_draws):
         lens_params = sample_lens_params(rng, lens_case, **lens_overrides)
@@ -282,7 +285,6 @@ def make_mock(
             host = draw_cosmos_sersic(rng, amp=1.0, center_x=beta[0], center_y=beta[1],
                                       size_scale=settings["source_size_scale"])
 
-        fwhm = _source_fwhm_arcsec(Z_SOURCE)
         mu_point = np.asarray(magnification(smooth, x_img, y_img))
         mu_smooth = np.asarray(finite_source_magnification(smooth, x_img, y_img, fwhm))
         mu_obs = (np.asarray(finite_source_magnification(lens, x_img, y_img, fwhm))
@@ -292,11 +294,8 @@ def make_mock(
 
         ps_amp = settings["quasar_flux"] * mu_obs
         quasars = PointSources(x_img, y_img, ps_amp)
-        key = jax.random.PRNGKey(seed)
-        sim_kw = dict(key=key, supersampling=settings["supersampling"])
 
         unit = simulate_image(lens, host.light(), quasars, frame, psf, noise, **sim_kw)
-        delta_ref = reference_precision(frame.pixel_scale, settings["psf_sigma"])
         arcs = _arc_cutouts(unit, cutouts, frame, x_img, y_img, cab)
         amp = amplitude_for_p_min(p_min, arcs, delta_ref, noise)
         ll_light = None
