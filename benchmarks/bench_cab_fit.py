@@ -4,20 +4,23 @@ lenstronomy's PSO on the same CAB set-up.
     .venv/bin/python benchmarks/bench_cab_fit.py [--n-real 30] [--init truth|macro]
         [--seed 0] [--max-steps 300] [--p-min 700] [--supersampling 3] [--cutout-size 40]
         [--mock PATH] [--pso-particles 100] [--pso-iterations 200] [--pso-test 20x3]
-        [--no-lenstronomy] [--tiny]
+        [--batch-size B] [--no-lenstronomy] [--tiny]
 
 Set-up (paper §3.1-3.2): ``make_mock("baseline", "cross", p_min, seed)`` at the defaults
 (200 x 200 frame at 0.05"/pix, theta_E = 3", 40 x 40 cutouts, real AEGIS host, supersampling
 3; ``--mock`` caches it as npz); the CAB set-up (four CurvedArcSIE, shared Sérsic + n_max = 5
 shapelets source, free point sources), initialised from the truth (``--init truth``) or from
 an EPL + shear fit (``--init macro``: that fit is timed too), then ``fit_cab``: the N_s noise
-realisations fitted by BFGS in one vmapped, compiled call.
+realisations fitted by BFGS in one compiled call (a ``lax.map`` over them, ``--batch-size``
+vmapped together per iteration: default that of ``jaxcab.fit.optimise.default_batch_size``,
+1 on CPU; 0 vmaps all 30).
 
 Prints: compile and run seconds (the run is the target, <= 60 s on 2 cores), per-realisation
 steps (one loss value_and_grad each), converged count, max |F_hat - F_true| (per realisation
-and of the geometric median), the useful share of the vmapped loop (sum of steps over
-n_real x max steps: a vmapped while loop runs every member until the slowest stops), and the
-machine load (the 2-core VM is shared: report it).
+and of the geometric median), the useful share of a fully vmapped loop (sum of steps over
+n_real x max steps: a vmapped while loop runs every member until the slowest stops, which is
+why the default on CPU maps over the realisations one by one), and the machine load (the
+2-core VM is shared: report it).
 
 lenstronomy (1.14.2) on the same set-up: one ``JointLinear`` likelihood with the four cutouts
 as four "bands" (``index_lens_model_list``: cutout k sees only ``CURVED_ARC_TAN_DIFF`` k and
@@ -48,6 +51,7 @@ import numpy as np
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import fit_cab, fit_macromodel
+from jaxcab.fit.optimise import default_batch_size
 from jaxcab.fit.results import _problem_and_data
 from jaxcab.fit.transforms import q_phi_from_ellipticity
 from jaxcab.io.lenstronomy import lens_to_lenstronomy, phi_q_to_ellipticity
@@ -173,7 +177,7 @@ def run_lenstronomy(args, mock, images, res, t_jax_eval: float) -> None:
     print(f"\nlenstronomy JointLinear, 4 cutouts as bands, supersampling "
           f"{problem.supersampling}: one likelihood {1e3 * t_like:.1f} ms (median of "
           f"{args.lt_repeat}); jaxcab one loss value_and_grad {1e3 * t_jax_eval:.1f} ms "
-          f"(= run time / (n_real x max steps), vmapped)")
+          f"(= run time / steps run)")
     print(f"chi² at the guess: lenstronomy {-2 * logl0:.1f}, jaxcab {chi2_j0:.1f}; at jaxcab's "
           f"best fit of realisation 0: lenstronomy {chi2_lb:.1f}, jaxcab {chi2_jb:.1f} "
           f"({problem.n_pixels} pixels; they differ: lenstronomy convolves inside each cutout "
@@ -220,6 +224,8 @@ def main() -> None:
     ap.add_argument("--pso-test", default="20x3", help="reduced PSO run, particles x iterations")
     ap.add_argument("--lt-repeat", type=int, default=5)
     ap.add_argument("--no-lenstronomy", action="store_true")
+    ap.add_argument("--batch-size", type=int, default=None,
+                    help="realisations vmapped together (0: all; default: 1 on CPU)")
     ap.add_argument("--tiny", action="store_true", help="tiny mock, to check the script runs")
     args = ap.parse_args()
     print(f"jax {jax.__version__}, devices {jax.devices()}, cpus {os.cpu_count()}, "
@@ -243,16 +249,18 @@ def main() -> None:
     images = np.asarray(mock.noise_realizations(args.n_real, jax.random.PRNGKey(args.seed)))
     t0 = time.perf_counter()
     res = fit_cab(mock, args.n_real, init=init, seed=args.seed, max_steps=args.max_steps,
-                  images=images)
+                  images=images, batch_size=args.batch_size)
     total = time.perf_counter() - t0
     steps = np.asarray(res.steps)[np.arange(args.n_real), res.best]
-    print(f"\nCAB, {args.n_real} realisations in one vmapped call: compile {res.compile_s:.1f} s"
+    bs = default_batch_size() if args.batch_size is None else args.batch_size
+    print(f"\nCAB, {args.n_real} realisations in one compiled call, {bs or args.n_real} "
+          f"vmapped together: compile {res.compile_s:.1f} s"
           f" (incl. the finite-difference Hessian), run {res.run_s:.1f} s "
           f"({res.run_s / args.n_real:.2f} s per realisation), fit_cab total {total:.1f} s")
     print(f"converged {res.n_converged}/{args.n_real}; steps per realisation {steps.tolist()}")
     useful = steps.sum() / (args.n_real * steps.max())
     print(f"steps min/median/max {steps.min()}/{int(np.median(steps))}/{steps.max()}; useful "
-          f"share of the vmapped loop {useful:.2f} (sum / (n_real x max))")
+          f"share of a fully vmapped loop {useful:.2f} (sum / (n_real x max))")
     print(f"losses (best start): start {res.loss_start:.2f}, "
           f"median {np.median(res.losses.min(axis=1)):.2f}")
     truth = np.asarray(mock.truth.log_flux_ratios)
@@ -268,7 +276,8 @@ def main() -> None:
     print(f"std over converged realisations: {np.round(spread, 4).tolist()}")
     print(f"load average after the jaxcab fit {os.getloadavg()}")
     if not args.no_lenstronomy:
-        t_eval = res.run_s / (args.n_real * max(int(steps.max()), 1))
+        evals = steps.sum() if bs == 1 else args.n_real * max(int(steps.max()), 1)
+        t_eval = res.run_s / evals
         run_lenstronomy(args, mock, images, res, t_eval)
     print(f"load average at the end {os.getloadavg()}")
 

@@ -239,11 +239,11 @@ def test_bad_input(mock):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known issue: NUTS on the macromodel posterior adapts a "
-                   "step size ~1e-3-5e-2 with many divergences (CAB mixes at ~0.07); not solved")
 def test_macro_nuts_mixes_when_the_guess_is_far_from_the_optimum(mock):
-    """The sampler's regulariser is centred on the best fit, not on the (possibly far) guess:
-    a guess with the source scales off by e^2 must not drag the posterior off the optimum."""
+    """The sampler's regulariser and preconditioner are taken at the best fit, not at the
+    (possibly far) guess: a guess with the source scales off by e^2 must not drag the
+    posterior off the optimum nor spoil the adaptation (it did: step sizes 1e-3-5e-2 and
+    divergences with the optimiser's preconditioner from the guess)."""
     from jaxcab.fit.models import macro_params
 
     t = mock.truth

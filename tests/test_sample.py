@@ -146,13 +146,17 @@ def test_cab_nuts_sigma_near_inverse_hessian(cab_setup):
     params = {k: jnp.asarray(v[0]) for k, v in fit.params.items()}
     u_ref = space.to_unconstrained(fit.init)
     u = space.to_unconstrained(params)
-    # the log density is its documented sum (one evaluation, exact up to rounding)
-    lp = log_density(setup, problem, data, u_ref=u_ref, prior_width=1.0)(u)
-    ll = log_likelihood(problem, data, *setup.build(params), marginalize=True).log_likelihood
+    # the log density is its documented sum (one evaluation, exact up to rounding): the
+    # optimiser's loss with the transforms' Jacobian, profiled or marginalised amplitudes
     loss = loss_function(setup, problem, u_ref=u_ref, prior_width=1.0)(u, data)
     ll_plain = log_likelihood(problem, data, *setup.build(params)).log_likelihood
-    np.testing.assert_allclose(lp, ll + space.log_det_jacobian(u) - (loss + ll_plain),
+    lp = log_density(setup, problem, data, u_ref=u_ref, prior_width=1.0)(u)
+    np.testing.assert_allclose(lp, space.log_det_jacobian(u) - loss, rtol=1e-10)
+    lp_m = log_density(setup, problem, data, u_ref=u_ref, prior_width=1.0, marginalize=True)(u)
+    ll = log_likelihood(problem, data, *setup.build(params), marginalize=True).log_likelihood
+    np.testing.assert_allclose(lp_m, ll + space.log_det_jacobian(u) - (loss + ll_plain),
                                rtol=1e-10)
+    assert abs(float(lp_m - lp)) > 1.0  # the log det term is there
     # inverse-Hessian (Laplace) sigma of F at the best fit
     largs = (setup, problem, None, 1.0, u_ref, None, data.data, data.solve_variance,
              data.fixed_variance, data.noise)

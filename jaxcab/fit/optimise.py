@@ -1,5 +1,6 @@
-"""Gradient optimisation of a fit set-up: BFGS (optimistix), multi-start, vmapped over starts
-and noise realisations in one compiled call.
+"""Gradient optimisation of a fit set-up: BFGS (optimistix), multi-start, over starts and
+noise realisations in one compiled call (a ``jax.lax.map`` over the (realisation, start)
+pairs, ``batch_size`` of them vmapped together: :func:`default_batch_size`).
 
 The loss, optimistix style ``fn(z, args)``: ``-log L`` (imaging, plus the image-position term
 when given) plus a weak Gaussian prior ``|u - u_ref|² / (2 w²)`` on the unconstrained
@@ -81,23 +82,32 @@ def _value_and_grad(model, problem, positions, prior_width, u_ref, u, d, var, fi
                                                   u, d, var, fixed, noise)
 
 
-def fd_hessian(args, u, step: float = 1e-4) -> tuple[float, np.ndarray]:
-    """``(loss(u), Hessian)`` by central differences of the compiled gradient (2 n gradient
-    calls; compiling ``jax.hessian`` of the likelihood costs ~50 s on 2 cores, the gradient,
-    which the optimiser needs anyway, ~15 s). ``args``: the loss arguments (``u`` among
-    them, replaced)."""
+def fd_hessian_of(grad_fn, u, step: float = 1e-4) -> np.ndarray:
+    """Symmetrised Hessian of a function by central differences of its (compiled) gradient
+    ``grad_fn(u) -> (n,)``: 2 n gradient calls."""
     u = np.asarray(u, dtype=float)
-    rest = args[6:]
-    loss0, _ = _value_and_grad(*args[:5], jnp.asarray(u), *rest)
     n = u.size
     hess = np.empty((n, n))
     for i in range(n):
         e = np.zeros(n)
         e[i] = step
-        g_p = np.asarray(_value_and_grad(*args[:5], jnp.asarray(u + e), *rest)[1])
-        g_m = np.asarray(_value_and_grad(*args[:5], jnp.asarray(u - e), *rest)[1])
-        hess[i] = (g_p - g_m) / (2.0 * step)
-    return float(loss0), 0.5 * (hess + hess.T)
+        hess[i] = (np.asarray(grad_fn(jnp.asarray(u + e)))
+                   - np.asarray(grad_fn(jnp.asarray(u - e)))) / (2.0 * step)
+    return 0.5 * (hess + hess.T)
+
+
+def fd_hessian(args, u, step: float = 1e-4) -> tuple[float, np.ndarray]:
+    """``(loss(u), Hessian)`` of the optimiser's loss by central differences of its compiled
+    gradient (:func:`fd_hessian_of`; compiling ``jax.hessian`` of the likelihood costs ~50 s
+    on 2 cores, the gradient, which the optimiser needs anyway, ~15 s). ``args``: the loss
+    arguments (``u`` among them, replaced)."""
+    rest = args[6:]
+    loss0, _ = _value_and_grad(*args[:5], jnp.asarray(u, jnp.float64), *rest)
+
+    def grad_fn(v):
+        return _value_and_grad(*args[:5], v, *rest)[1]
+
+    return float(loss0), fd_hessian_of(grad_fn, u, step)
 
 
 def whitening(hess: Float[Array, "n n"], prior_width: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,7 +136,7 @@ TRACE_COUNT: collections.Counter = collections.Counter()
 
 @eqx.filter_jit
 def _minimise_batch(model, problem, positions, prior_width, u_ref, u_c, t_mat, z0, d, var,
-                    fixed, noise, rtol, atol, max_steps: int):
+                    fixed, noise, rtol, atol, max_steps: int, batch_size: int):
     TRACE_COUNT[type(model).__name__] += 1
     def fn(z, args):
         return _loss_u(model, problem, positions, prior_width, u_ref, u_c + t_mat @ z, *args,
@@ -141,9 +151,22 @@ def _minimise_batch(model, problem, positions, prior_width, u_ref, u_c, t_mat, z
         ok = (sol.result == optx.RESULTS.successful) & jnp.isfinite(loss)
         return _Batch(u_c + t_mat @ sol.value, loss, ok, sol.stats["num_steps"])
 
-    over_starts = jax.vmap(one, in_axes=(0, None, None, None))
-    fixed_axis = None if fixed is None else 0
-    return jax.vmap(over_starts, in_axes=(None, 0, 0, fixed_axis))(z0, d, var, fixed)
+    n_real, n_starts = d.shape[0], z0.shape[0]
+
+    def member(i):  # fit i of the flattened (realisation, start) grid
+        r = i // n_starts
+        return one(z0[i % n_starts], d[r], var[r], None if fixed is None else fixed[r])
+
+    out = jax.lax.map(member, jnp.arange(n_real * n_starts), batch_size=batch_size)
+    return jax.tree.map(lambda a: a.reshape(n_real, n_starts, *a.shape[1:]), out)
+
+
+def default_batch_size() -> int:
+    """Fits run together (vmapped) per iteration of the loop over (realisation, start) pairs
+    by default: 1 on CPU (a vmapped BFGS while loop runs every member until the slowest has
+    stopped: the 30-realisation CAB benchmark ran in 116 s vmapped, 51 s one by one, on 2
+    cores), all at once (0) on an accelerator, where the batch is what fills the device."""
+    return 1 if jax.default_backend() == "cpu" else 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -212,7 +235,7 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
              jitter: float = 1.0, scale_range: tuple[float, float] = (1 / 3, 3.0),
              prior_width: float = 10.0, rtol: float = 1e-8, atol: float = 1e-5,
              max_steps: int = 500, whiten=None, u_starts=None, u_ref=None,
-             scales: Sequence[str] = SOURCE_SCALES) -> Optimisation:
+             scales: Sequence[str] = SOURCE_SCALES, batch_size: int | None = None) -> Optimisation:
     """Minimise the loss of ``model`` from the guess ``params0`` (constrained, validated) on
     every realisation of ``data`` (batched or not) and every start, in one compiled call.
 
@@ -224,9 +247,17 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     around the guess; the guess stays the preconditioner's centre and ``u_ref``. Returns an
     :class:`Optimisation`. ``u_ref``: the centre of the weak prior (default the guess).
     ``scales``: the parameters :func:`make_starts` spreads over ``scale_range``.
+    ``batch_size``: how many of the ``n_real x n_starts`` fits advance together (vmapped) in
+    the compiled loop over them (``jax.lax.map``); 0: all at once; default
+    :func:`default_batch_size` (1 on CPU, 0 on an accelerator).
     """
     if n_starts < 1 or max_steps < 1:
         raise ValueError(f"n_starts and max_steps must be >= 1, got {n_starts}, {max_steps}")
+    batch_size = default_batch_size() if batch_size is None else batch_size
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int | np.integer) \
+            or batch_size < 0:
+        raise ValueError(f"batch_size must be an integer >= 0 (0: all realisations at once), "
+                         f"got {batch_size!r}")
     key = jax.random.PRNGKey(0) if key is None else key
     space = model.space
     u_c = space.to_unconstrained(params0)
@@ -256,7 +287,7 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     # rtol, atol as arrays: traced, so changing them does not recompile
     args = (model, problem, positions, prior_width, u_ref, u_c, jnp.asarray(t_mat), z0, d,
             var, fixed, data.noise, jnp.asarray(rtol, jnp.float64),
-            jnp.asarray(atol, jnp.float64), max_steps)
+            jnp.asarray(atol, jnp.float64), max_steps, batch_size)
     t0 = time.perf_counter()
     compiled = _minimise_batch.lower(*args).compile()
     t_compile = time.perf_counter() - t0 + t_hess

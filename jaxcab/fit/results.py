@@ -352,8 +352,7 @@ def fit_macromodel(
     if not sample:
         return result
     post = sample_posterior(setup, problem, data, result.params, positions=positions,
-                            **_sample_kwargs(setup, params0, final, seed, sample_options,
-                                             minimise_options))
+                            **_sample_kwargs(setup, params0, seed, sample_options))
     return dataclasses.replace(result, covariance=post.covariance, sigma=post.half_width_50,
                                sigma_std=post.std, posterior=post)
 
@@ -364,19 +363,20 @@ def _better(a: Optimisation, b: Optimisation) -> bool:
     return bool(np.isfinite(la) and (la < lb or not np.isfinite(lb)))
 
 
-def _sample_kwargs(setup, params0, opt: Optimisation, seed, sample_options, minimise_options):
-    """The sampler's keywords: the optimiser's preconditioner, a key from ``seed``, the
-    regulariser's centre ``u_ref``, then ``sample_options`` (the sampler's own prior_width
-    default: 1).
+def _sample_kwargs(setup, params0, seed, sample_options):
+    """The sampler's keywords: a key from ``seed``, the regulariser's centre ``u_ref``, then
+    ``sample_options`` (the sampler's own defaults: prior_width 1, the preconditioner from
+    the Hessian at the best fit, profiled amplitudes).
 
     ``u_ref``: for CAB the optimiser's (the init, which fixes the flat mass-sheet-like
     direction the same way as the fit); for the macromodel the best fit itself -- its guess
     may be far from the optimum (the global search starts from the image positions alone),
     and a width-1 Gaussian around it would pull the posterior off the likelihood's mode.
-    (The preconditioner from a fresh Hessian at the sampled best fit was tried: the CAB
-    step size then collapsed from ~0.07 to ~3e-4 on the demo's quick mock, so the
-    optimiser's is kept.)"""
-    kw = dict(whiten=opt.whiten, key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
+    Measured on the demo's quick baseline mock (CAB, 100 + 100 steps): with the optimiser's
+    preconditioner and marginalised amplitudes (the former defaults) NUTS was stuck (step
+    size 9e-4, split R-hat up to 3.4, flux-ratio std 0.002); with the defaults, step 0.14,
+    R-hat < 1.0 and std 0.05-0.09."""
+    kw = dict(key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
     if isinstance(setup, CABModel):
         kw["u_ref"] = setup.space.to_unconstrained(params0)
     kw.update(sample_options or {})
@@ -513,8 +513,7 @@ def fit_cab(
     data_k = _make_data(mock, problem, images[k])
     params_k = {name: v[k] for name, v in result.params.items()}
     post = sample_posterior(setup, problem, data_k, params_k,
-                            **_sample_kwargs(setup, params0, opt, seed, sample_options,
-                                             minimise_options))
+                            **_sample_kwargs(setup, params0, seed, sample_options))
     budget = cab_uncertainty(per[ok], post.covariance, sigma_s=sigma_s, c=c)
     return dataclasses.replace(
         result, covariance=budget.covariance, sigma=budget.sigma, sigma_stat=budget.sigma_stat,

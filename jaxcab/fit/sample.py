@@ -4,14 +4,21 @@
 The target, on the unconstrained parameters ``u`` of the set-up's
 :class:`~jaxcab.fit.transforms.ParameterSpace`::
 
-    log p(u) = log L_marg(params(u))              imaging, linear amplitudes marginalised
+    log p(u) = log L(params(u))                   imaging, linear amplitudes at their optimum
              + log_prior(params(u))               user prior on the constrained values (default 0)
              + log |det d params / d u|           the transforms' Jacobian
              - |u - u_ref|² / (2 prior_width²)    the optimiser's weak regulariser
 
-``log L_marg`` is :func:`~jaxcab.likelihood.log_likelihood` with ``marginalize=True``
-(amplitudes integrated out analytically under a flat prior), plus the image-position term
-when ``positions`` is given (the macromodel). With the default ``log_prior`` the prior is flat
+``log L`` is :func:`~jaxcab.likelihood.log_likelihood` plus the image-position term when
+``positions`` is given (the macromodel), with the linear amplitudes solved at every step: the
+profile likelihood, lenstronomy's default in its samplers (``source_marg=False``).
+``marginalize=True`` integrates the amplitudes out under a flat prior instead (adds
+``-1/2 log det(A W A^T)``). It is not the default because that term makes NUTS diverge: on the
+small macromodel mock of tests/test_fit.py, 10 of 200 draws diverged with it and the
+acceptance fell to 0.55, none diverged without it (acceptance 0.90), at equal flux-ratio
+sigmas (within 15%). The log det grows without bound as the Sérsic and shapelet columns become
+collinear (the ridge of :mod:`~jaxcab.likelihood.linear` caps it), so its surface has sharp
+features along the source-shape parameters. With the default ``log_prior`` the prior is flat
 in the constrained parameters inside the transforms' domains (q < 1, 0.5 < n < 8, ...). The
 weak Gaussian in ``u`` (same ``prior_width`` and ``u_ref`` as the optimiser's loss,
 :mod:`~jaxcab.fit.optimise`) keeps the posterior proper along exactly flat directions (the
@@ -25,10 +32,13 @@ within 0.92-1.18 (the flux ratios do not depend on those directions; the Laplace
 changes by < 10% between the two widths).
 
 Preconditioning: NUTS runs in whitened coordinates ``z``, ``u = u_best + T z`` with
-``T T^T ~ H^-1`` from the Hessian of the loss at the best fit (the optimiser's
-:func:`~jaxcab.fit.optimise.whitening`), so that the posterior is close to a unit Gaussian
-and window adaptation (step size and diagonal mass matrix, blackjax) converges in a few
-hundred steps even though the parameters differ in scale by orders of magnitude.
+``T T^T ~ H^-1`` (the optimiser's :func:`~jaxcab.fit.optimise.whitening`) from the Hessian
+``H`` of ``-log p`` at the best fit (central differences of its gradient), so that the
+posterior is close to a unit Gaussian and window adaptation (step size and diagonal mass
+matrix, blackjax) converges in a few hundred steps even though the parameters differ in scale
+by orders of magnitude. The Hessian must be taken at the best fit: the optimiser's, at its
+initial guess, is wrong where the guess is far (the macromodel's global search starts from the
+image positions alone), and NUTS then adapted step sizes of 1e-3-5e-2 with divergences.
 
 Kernels in blackjax style: :func:`warmup` and :func:`sample_chunk` are pure functions of a
 log density (jit them, as :func:`run_nuts` does); :func:`run_nuts` drives them chunk by chunk
@@ -56,7 +66,7 @@ from blackjax.diagnostics import effective_sample_size, potential_scale_reductio
 from jaxtyping import Array, Float
 
 from jaxcab.fit.models import CABModel, MacroModel, cab_magnifications
-from jaxcab.fit.optimise import fd_hessian, whitening
+from jaxcab.fit.optimise import fd_hessian_of, whitening
 from jaxcab.lensing import magnification
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.positions import ImagePositions
@@ -71,9 +81,11 @@ LogDensity = Callable[[Array], Array]
 # ---------------------------------------------------------------------- the log density
 def log_density(model, problem: CutoutProblem, data: CutoutData, *,
                 positions: ImagePositions | None = None, prior_width: float = 10.0,
-                u_ref=None, log_prior: Callable | None = None) -> LogDensity:
+                u_ref=None, log_prior: Callable | None = None,
+                marginalize: bool = False) -> LogDensity:
     """``log p(u)`` of the module docstring for one (non-batched) :class:`CutoutData`, as a
-    plain (not compiled) function of the flat unconstrained vector ``u``."""
+    plain (not compiled) function of the flat unconstrained vector ``u``. ``marginalize``:
+    the amplitudes integrated out (flat prior) instead of profiled."""
     if data.batched:
         raise ValueError("log_density needs one data set, not a batch of realisations")
     space = model.space
@@ -82,7 +94,7 @@ def log_density(model, problem: CutoutProblem, data: CutoutData, *,
     def fn(u):
         params = space.to_constrained(u)
         res = log_likelihood(problem, data, *model.build(params), positions=positions,
-                             marginalize=True)
+                             marginalize=marginalize)
         lp = res.log_likelihood + space.log_det_jacobian(u)
         lp = lp - 0.5 * jnp.sum(((u - u_ref) / prior_width) ** 2) - model.gauge_penalty(u, u_ref)
         if log_prior is not None:
@@ -267,30 +279,30 @@ def sample_posterior(model, problem: CutoutProblem, data: CutoutData, params_bes
                      key=None, positions: ImagePositions | None = None,
                      num_warmup: int = 300, num_samples: int = 500, chunk_size: int = 100,
                      max_num_doublings: int = 8, prior_width: float = 1.0, u_ref=None,
-                     log_prior: Callable | None = None, whiten=None,
+                     log_prior: Callable | None = None, marginalize: bool = False,
+                     whiten=None, hessian_step: float = 1e-4,
                      progress: bool = True) -> Posterior:
     """NUTS on the posterior of ``model`` (a :class:`MacroModel` or :class:`CABModel`) given
     one data set, started at the best fit ``params_best`` (constrained dict).
 
     ``positions``: the image-position term (as in the fit); ``prior_width``, ``u_ref``: the
     weak regulariser (default ``u_ref`` = the best fit; pass the optimiser's to match its
-    loss exactly); ``log_prior``: a function of the constrained parameters. ``whiten``:
-    ``(T, T_inv)`` preconditioner, default from the loss Hessian at the best fit
-    (central differences of the gradient: 2 d gradient calls). See :func:`run_nuts` for
-    the sampler options. Returns a :class:`Posterior`.
+    loss exactly); ``log_prior``: a function of the constrained parameters; ``marginalize``:
+    see the module docstring. ``whiten``: ``(T, T_inv)`` preconditioner, default from the
+    Hessian of ``-log p`` at the best fit (central differences of its gradient with step
+    ``hessian_step`` in ``u``: 2 d gradient calls). See :func:`run_nuts` for the sampler
+    options. Returns a :class:`Posterior`.
     """
     key = jax.random.PRNGKey(0) if key is None else key
     space = model.space
     u_best = space.to_unconstrained(params_best)
     u_ref = u_best if u_ref is None else jnp.asarray(u_ref, jnp.float64)
-    if whiten is None:
-        largs = (model, problem, positions, prior_width, u_ref, u_best, data.data,
-                 data.solve_variance, data.fixed_variance, data.noise)
-        _, hess = fd_hessian(largs, u_best)
-        whiten = whitening(hess, prior_width)
-    t_mat = jnp.asarray(whiten[0], jnp.float64)
     logp_u = log_density(model, problem, data, positions=positions, prior_width=prior_width,
-                         u_ref=u_ref, log_prior=log_prior)
+                         u_ref=u_ref, log_prior=log_prior, marginalize=marginalize)
+    if whiten is None:
+        grad = jax.jit(jax.grad(lambda u: -logp_u(u)))
+        whiten = whitening(fd_hessian_of(grad, u_best, hessian_step), prior_width)
+    t_mat = jnp.asarray(whiten[0], jnp.float64)
 
     def logp_z(z):  # log |det T| is a constant: left out
         return logp_u(u_best + t_mat @ z)
