@@ -87,7 +87,7 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
     if macro_init == "truth":
         log("NOTE: the macromodel fits start at the TRUE lens (init='truth'; set "
             "jaxcab.demo.MACRO_INIT = None or --macro-init generic to start from the data)")
-    log("NOTE: macromodel sigma = Laplace (Fisher at the best fit, 50% half-width); CAB "
+    log("NOTE: macromodel sigma = 50% half-width of its NUTS posterior (the paper's); CAB "
         "Sigma_stat from NUTS on one realisation + Sigma_sys")
     folders = []
     for case, conf, seed in cases:
@@ -104,7 +104,7 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
             f"{mock.p_min:.0f}, cutouts {[c.ny for c in mock.cutouts]} px")
         common = dict(seed=seed, macro_init=macro_init, nuts=s["nuts"], n_starts=s["n_starts"],
                       max_steps=s["max_steps"], log=log)
-        say(f"{case}: EPL + shear fit + Laplace sigma")
+        say(f"{case}: EPL + shear fit + NUTS")
         macro_file = folder / "fit_macro.npz"
         if resume and macro_file.is_file():
             macro = load_fit(macro_file)[0]

@@ -62,7 +62,7 @@ def laplace_sigma(mock: Mock, result: FitResult) -> FitResult:
 def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
             cab_init: FitResult | str | None = None, n_realizations: int = 30,
             sample: bool = True, nuts: dict | None = None, n_starts: int = 4,
-            max_steps: int = 300, macro_sigma: str = "laplace",
+            max_steps: int = 300, macro_sigma: str = "nuts",
             log: Callable[[str], None] = print):
     """Fit ``mock`` by ``method`` (one of :data:`METHODS`); returns ``(result, view, info)``.
 
@@ -72,9 +72,9 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
     from ``macro_init``). The CAB noise realisations are drawn here (the key of ``seed``, as
     ``fit_cab`` would) so the view shows the realisation that was sampled. ``nuts``: the
     sampler options (``num_warmup``, ``num_samples``, ``chunk_size``) when ``sample``.
-    ``macro_sigma``: with ``sample``, the macromodel's sigma from ``"laplace"`` (the default:
-    :func:`laplace_sigma`) or ``"nuts"`` (the paper's MCMC; NUTS on the macromodel posterior
-    currently adapts tiny step sizes and mixes poorly, see tests/test_fit.py's xfail).
+    ``macro_sigma``: with ``sample``, the macromodel's sigma from ``"nuts"`` (the default, the
+    paper's MCMC: the 50% half-width of the posterior draws) or ``"laplace"``
+    (:func:`laplace_sigma`: the Fisher matrix at the best fit, no sampling).
     """
     from jaxcab.plots.fit import fit_view
 
