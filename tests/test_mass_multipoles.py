@@ -280,6 +280,24 @@ def _deflection(p, x, y):
 
 
 @pytest.mark.parametrize("m", MS)
+def test_vmapped_parameter_gradient_equals_loop(rng, m):
+    """grad w.r.t. q under vmap over models (the batched multi-start fits): finite at q = 1
+    and in both branches of S_k (a vmapped cond differentiates both), equal to a loop. Mixing
+    traced and constant fields once raised in the custom JVP (SymbolicZero.instantiate)."""
+    p = _random_profile(rng, m, q=0.7)
+    x, y = _points(rng, p)
+
+    def f(q):
+        ax, ay = _with(p, "q", q).deflection(x, y)
+        return jnp.sum(ax * ax + ay)
+
+    qs = jnp.array([1.0, 0.999, 0.5, 0.3])
+    g_v = jax.vmap(jax.grad(f))(qs)
+    assert np.all(np.isfinite(g_v))
+    np.testing.assert_allclose(g_v, [jax.grad(f)(q) for q in qs], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("m", MS)
 def test_vmap_over_stack_equals_loop(rng, m):
     # q spans both branches and the circular limit, so the vmapped branch choice is exercised
     profiles = [

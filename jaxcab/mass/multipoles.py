@@ -66,31 +66,41 @@ def _horner(x, k: int):
 def _s_odd(x, w, big):
     """(S_1, S_3, S_5) at x, for |x| < 1; ``big`` (a scalar) picks the closed form.
 
-    ``w`` is a square root of x; it is only read where ``big`` holds.
+    ``w`` is a square root of x; it is only read where ``big`` holds. One branch is computed
+    (``lax.cond`` on the scalar; under ``vmap`` over models it becomes a select of both).
     """
-    # series, then the stable downward recursion S_k = 1/k + x S_{k+2}
-    s5 = _horner(x, 5)
-    s3 = 1.0 / 3.0 + x * s5
-    s1 = 1.0 + x * s3
-    # closed form S_1 = arctanh(w) / w and the upward recursion; w kept away from 0 (double where)
-    wc = jnp.where(big, w, 0.5)
-    xc = wc * wc
-    c1 = jnp.arctanh(wc) / wc
-    c3 = (c1 - 1.0) / xc
-    c5 = (c3 - 1.0 / 3.0) / xc
-    return jnp.where(big, c1, s1), jnp.where(big, c3, s3), jnp.where(big, c5, s5)
+
+    def series(x, w):  # the stable downward recursion S_k = 1/k + x S_{k+2}
+        s5 = _horner(x, 5)
+        s3 = 1.0 / 3.0 + x * s5
+        return 1.0 + x * s3, s3, s5
+
+    def closed(x, w):  # S_1 = arctanh(w) / w and the upward recursion
+        xc = w * w
+        c1 = jnp.arctanh(w) / w
+        c3 = (c1 - 1.0) / xc
+        return c1, c3, (c3 - 1.0 / 3.0) / xc
+
+    # w kept away from 0 for the branch not taken (a vmapped cond evaluates and
+    # differentiates both)
+    return jax.lax.cond(big, closed, series, x, jnp.where(big, w, 0.5))
 
 
 def _s_even(x, big):
-    """(S_2, S_4) at x, for |x| < 1; ``big`` (a scalar) picks the closed form."""
-    s4 = _horner(x, 4)
-    s2 = 0.5 + x * s4
-    xc = jnp.where(big, x, 0.5)
-    # -log(1 - x) = 2 arctanh(x / (2 - x)); XLA's complex arctanh is accurate to ~1e-15 here,
-    # its complex log only to ~3e-14
-    c2 = jnp.arctanh(xc / (2.0 - xc)) / xc
-    c4 = (c2 - 0.5) / xc
-    return jnp.where(big, c2, s2), jnp.where(big, c4, s4)
+    """(S_2, S_4) at x, for |x| < 1; ``big`` (a scalar) picks the closed form (one branch
+    computed, as in :func:`_s_odd`)."""
+
+    def series(x, xc):
+        s4 = _horner(x, 4)
+        return 0.5 + x * s4, s4
+
+    def closed(x, xc):
+        # -log(1 - x) = 2 arctanh(x / (2 - x)); XLA's complex arctanh is accurate to ~1e-15
+        # here, its complex log only to ~3e-14
+        c2 = jnp.arctanh(xc / (2.0 - xc)) / xc
+        return c2, (c2 - 0.5) / xc
+
+    return jax.lax.cond(big, closed, series, x, jnp.where(big, x, 0.5))
 
 
 def _angular(m: int, eps, zeta, em, ep):
@@ -305,8 +315,9 @@ def _deflection_jvp(primals, tangents):
         tx, ty = tx + px, ty + py
     leaves = jax.tree.leaves(d_lens, is_leaf=_is_zero)
     if not all(_is_zero(t) for t in leaves):
-        d_lens = jax.tree.map(lambda t: t.instantiate() if _is_zero(t) else t, d_lens,
-                              is_leaf=_is_zero)
+        # zeros shaped like the primal leaves (``SymbolicZero.instantiate`` fails under vmap)
+        d_lens = jax.tree.map(lambda t, p: jnp.zeros_like(p) if _is_zero(t) else t, d_lens,
+                              lens, is_leaf=_is_zero)
         _, (px, py) = jax.jvp(lambda lens_: lens_._deflection(x, y), (lens,), (d_lens,))
         tx, ty = tx + px, ty + py
     return (ax, ay), (tx, ty)
