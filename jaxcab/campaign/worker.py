@@ -72,7 +72,6 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
 
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     from jaxcab.fit.results import fit_cab
-    from jaxcab.stats import systematic_covariance_matrix
 
     sigma_s = float(fit["sigma_s"])
     c = float(np.sqrt(fit["pcc"])) * sigma_s
@@ -83,9 +82,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     ok = np.asarray(r.converged)
     if fit["sample"]:
         cov, kind = r.covariance.tolist(), f"nuts_{r.stat_kind}+sys"
-    elif ok.sum() >= 2:
-        stat = np.cov(r.per_realization[ok], rowvar=False) / ok.sum()
-        cov, kind = (stat + systematic_covariance_matrix(sigma_s, c)).tolist(), "empirical+sys"
+    elif (emp := r.empirical_covariance(sigma_s, c)) is not None:
+        cov, kind = emp.tolist(), "empirical+sys"
     else:
         cov, kind = None, "none (fewer than 2 converged realisations)"
     return {"F_pred": r.log_flux_ratios.tolist(), "cov": cov, "sigma": _sigma(cov),

@@ -5,9 +5,11 @@ noise realisations, and the result objects (paper §3.2).
 - ``models``: :class:`MacroModel`, :class:`CABModel` (parameters -> lens, source, quasars);
 - ``optimise``: :func:`minimise` (BFGS, whitened, multi-start, vmapped);
 - ``results``: :func:`fit_macromodel` -> :class:`FitResult`, :func:`fit_cab` ->
-  :class:`CABResult`.
+  :class:`CABResult`;
+- ``cutout_check``: :func:`cab_cutout_check`, the CAB prediction at several cutout sizes.
 """
 
+from jaxcab.fit.cutout_check import CutoutCheck, cab_cutout_check, with_cutout_size
 from jaxcab.fit.models import (
     CABModel,
     MacroModel,
@@ -33,9 +35,11 @@ from jaxcab.fit.transforms import (
 )
 
 __all__ = [
-    "CABModel", "CABResult", "Ellipticity", "FitResult", "Identity", "Interval", "MacroModel",
+    "CABModel", "CABResult", "CutoutCheck", "Ellipticity", "FitResult", "Identity", "Interval",
+    "MacroModel",
     "Optimisation", "ParameterSpace", "Positive", "SignedLog", "Transform", "amplitude_angle",
-    "cab_init", "cab_magnifications", "cab_model_from_lens", "components",
+    "cab_cutout_check", "cab_init", "cab_magnifications", "cab_model_from_lens", "components",
     "ellipticity_from_q_phi", "fd_hessian", "fit_cab", "fit_macromodel", "loss_function",
     "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity", "source_params",
+    "with_cutout_size",
 ]

@@ -155,6 +155,22 @@ class CABResult:
     def n_converged(self) -> int:
         return int(np.sum(self.converged))
 
+    def empirical_covariance(self, sigma_s: float = DEFAULT_SIGMA_S,
+                             c: float | None = None) -> np.ndarray | None:
+        """(6, 6) covariance of the prediction without NUTS: the covariance of the converged
+        realisations' best fits divided by their number (the standard error of their mean,
+        the counterpart of Sigma_MCMC / N_s) plus Sigma_sys(sigma_s, c) (``c`` default
+        ``sqrt(DEFAULT_PCC) sigma_s``); None with fewer than 2 converged realisations."""
+        from jaxcab.fit.sample import DEFAULT_PCC
+        from jaxcab.stats import systematic_covariance_matrix
+
+        ok = np.asarray(self.converged) & np.all(np.isfinite(self.per_realization), axis=1)
+        if ok.sum() < 2:
+            return None
+        c = float(np.sqrt(DEFAULT_PCC) * sigma_s) if c is None else float(c)
+        stat = np.cov(self.per_realization[ok], rowvar=False) / ok.sum()
+        return stat + systematic_covariance_matrix(sigma_s, c)
+
 
 # ------------------------------------------------------------------------------ helpers
 def _problem_and_data(mock_or_data, images=None):
