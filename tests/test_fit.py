@@ -222,6 +222,21 @@ def test_broken_fit_is_reported_not_converged(mock, noiseless_fit):
     assert np.all(np.isnan(r.log_flux_ratios))  # no estimator from failed fits
 
 
+def test_fits_one_by_one_equal_the_vmapped_batch(mock):
+    """batch_size only changes how the (realisation, start) fits are scheduled in the
+    compiled loop (one by one on CPU by default, all vmapped with 0), not their results."""
+    images = np.asarray(mock.noise_realizations(2, jax.random.PRNGKey(7)))
+    one = fit_cab(mock, 2, "truth", 0, images=images, n_starts=2, max_steps=25, batch_size=1)
+    all_ = fit_cab(mock, 2, "truth", 0, images=images, n_starts=2, max_steps=25, batch_size=0)
+    assert one.losses.shape == all_.losses.shape == (2, 2)
+    np.testing.assert_allclose(one.losses, all_.losses, rtol=1e-9)
+    np.testing.assert_array_equal(one.steps, all_.steps)
+    np.testing.assert_allclose(one.per_realization, all_.per_realization, atol=1e-9)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="batch_size"):
+            fit_cab(mock, 2, "truth", 0, images=images, max_steps=5, batch_size=bad)
+
+
 def test_bad_input(mock):
     with pytest.raises(ValueError, match="Mock or an Observation"):
         fit_cab(np.zeros((90, 90)), images=np.zeros((90, 90)))

@@ -164,8 +164,8 @@ def _minimise_batch(model, problem, positions, prior_width, u_ref, u_c, t_mat, z
 def default_batch_size() -> int:
     """Fits run together (vmapped) per iteration of the loop over (realisation, start) pairs
     by default: 1 on CPU (a vmapped BFGS while loop runs every member until the slowest has
-    stopped: the 30-realisation CAB benchmark ran in 116 s vmapped, 51 s one by one, on 2
-    cores), all at once (0) on an accelerator, where the batch is what fills the device."""
+    stopped: the 30-realisation CAB benchmark ran in 114-116 s vmapped, 46-51 s one by one,
+    on 2 cores), all at once (0) on an accelerator, where the batch is what fills the device."""
     return 1 if jax.default_backend() == "cpu" else 0
 
 
@@ -256,8 +256,9 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     batch_size = default_batch_size() if batch_size is None else batch_size
     if isinstance(batch_size, bool) or not isinstance(batch_size, int | np.integer) \
             or batch_size < 0:
-        raise ValueError(f"batch_size must be an integer >= 0 (0: all realisations at once), "
-                         f"got {batch_size!r}")
+        raise ValueError(f"batch_size must be an integer >= 0 (0: all fits at once), got "
+                         f"{batch_size!r}")
+    batch_size = int(batch_size)  # static in the compiled call (a numpy integer would trace)
     key = jax.random.PRNGKey(0) if key is None else key
     space = model.space
     u_c = space.to_unconstrained(params0)
