@@ -12,7 +12,11 @@ between sizes in units of their combined sigma.
 Measured on a noiseless full-size cusp mock with multipoles (|lambda_tan| up to 40, the
 9-mock multipole suite at 0.05" pixels): the CAB optimum is off the truth by 0.42 in F13 with
 2" (40-pixel) cutouts, 0.30 with 30 pixels and 0.12 with 24 pixels, while fitting the data
-(chi² ~28, 14 and 6 on 6400, 3600 and 2304 noiseless pixels).
+(chi² ~28, 14 and 6 on 6400, 3600 and 2304 noiseless pixels). On its noisy data (SNR_arc 110,
+30 realisations) the check does not flag it: the predictions at 40 / 30 / 24 px are 7.0 / 2.8 /
+1.5 sigma from the truth (|Delta F| 0.43 / 0.41 / 0.39, sigma growing from 0.07 to 0.28 as the
+cutouts shrink), and move between sizes by at most 1.4 combined sigma. A small shift is
+therefore no proof of robustness at this SNR.
 """
 
 from __future__ import annotations
