@@ -71,3 +71,25 @@ def test_errors(rng):
         to_inference_data([p, _posterior(rng, n=300)])
     with pytest.raises(ValueError, match="at least 8"):
         to_inference_data(_posterior(rng, n=6))
+
+
+def test_arviz_import_retries_after_the_stamp_file_race(monkeypatch):
+    """The first import of arviz by two processes at once can fail in its stamp-file rename
+    (FileNotFoundError); the import is retried once."""
+    import builtins
+
+    from jaxcab.fit import arviz as module
+
+    real_import = builtins.__import__
+    calls = []
+
+    def flaky(name, *args, **kwargs):
+        if name == "arviz":
+            calls.append(name)
+            if len(calls) == 1:
+                raise FileNotFoundError("daily_warning.tmp -> daily_warning")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", flaky)
+    az = module._import_arviz()
+    assert calls == ["arviz", "arviz"] and hasattr(az, "InferenceData")

@@ -18,11 +18,25 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import arviz as az
 import numpy as np
 
 from jaxcab.fit.sample import Posterior
 from jaxcab.stats import PAIR_LABELS
+
+
+def _import_arviz():
+    """arviz (0.23) writes a daily stamp file on its first import of the day (a temporary file
+    then a rename): two processes importing it at once, such as pytest-xdist workers on a
+    fresh machine or just after midnight, race and one fails with FileNotFoundError. The
+    other's rename has then succeeded, so a second import finds today's stamp and passes."""
+    try:
+        import arviz
+    except FileNotFoundError:
+        import arviz
+    return arviz
+
+
+az = _import_arviz()
 
 
 def _chains(posteriors, split: bool | None) -> tuple[list[Posterior], bool]:
