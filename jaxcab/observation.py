@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
+from jaxcab._checks import is_int
 from jaxcab.imaging.cutouts import Cutout, make_cutouts, validate_cutouts
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
@@ -105,7 +106,7 @@ class Observation:
         if not isinstance(self.noise, NoiseModel):
             raise ValueError(f"noise must be a NoiseModel, got {type(self.noise).__name__}")
         s = self.supersampling
-        if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 1:
+        if not is_int(s) or s < 1:
             raise ValueError(f"supersampling must be a positive integer, got {s!r}")
         object.__setattr__(self, "supersampling", int(s))
         x = np.atleast_1d(np.asarray(self.x_images, dtype=np.float64))
@@ -242,7 +243,7 @@ def find_quasar_images(
         raise ValueError(f"image shape {image.shape} differs from the frame's {frame.shape}")
     if not np.all(np.isfinite(image)):
         raise ValueError("image has NaN/inf pixels")
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+    if not is_int(n) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
     if not (np.isfinite(min_separation) and min_separation > 0):
         raise ValueError(f"min_separation must be > 0 arcsec, got {min_separation!r}")

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from jaxcab._checks import is_int
 from jaxcab.fit.results import CABResult, fit_cab
 from jaxcab.fit.sample import DEFAULT_SIGMA_S
 from jaxcab.imaging.cutouts import make_cutouts
@@ -40,7 +41,7 @@ def with_cutout_size(mock_or_data: Mock | Observation, size: int,
     ``settings["cutout_size"]`` updated) or an :class:`Observation` (around its image
     positions) with cutouts remade at the default side ``size`` pixels (shrunk towards
     ``min_size`` where they would overlap). Data, noise and truth are unchanged."""
-    if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < min_size:
+    if not is_int(size) or size < min_size:
         raise ValueError(f"cutout size must be an integer >= min_size = {min_size}, got "
                          f"{size!r}")
     if isinstance(mock_or_data, Mock):

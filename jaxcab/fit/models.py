@@ -46,6 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxcab._checks import is_int
 from jaxcab.fit.transforms import (
     Ellipticity,
     Identity,
@@ -101,7 +102,7 @@ def _lens_light_transforms(n: int):
 
 
 def _check_n_lens_light(owner: str, n) -> None:
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+    if not is_int(n) or n < 0:
         raise ValueError(f"{owner}.n_lens_light must be an integer >= 0, got {n!r}")
 
 

@@ -46,6 +46,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from jaxcab._checks import is_int
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.positions import ImagePositions
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
@@ -254,7 +255,7 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     if n_starts < 1 or max_steps < 1:
         raise ValueError(f"n_starts and max_steps must be >= 1, got {n_starts}, {max_steps}")
     batch_size = default_batch_size() if batch_size is None else batch_size
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int | np.integer) \
+    if not is_int(batch_size) \
             or batch_size < 0:
         raise ValueError(f"batch_size must be an integer >= 0 (0: all fits at once), got "
                          f"{batch_size!r}")

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PRNGKeyArray
 
+from jaxcab._checks import is_int
 from jaxcab.imaging.noise import resample_residuals, variance
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
@@ -65,7 +66,7 @@ def residual_realizations(
     parameters) to ``data`` (one stack, not a batch); see the module docstring."""
     if data.batched:
         raise ValueError("residual resampling needs the one observed data set, not a batch")
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+    if not is_int(n) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
     p = {k: jnp.asarray(v) for k, v in params.items()}
     res = log_likelihood(problem, data, *setup.build(p))

@@ -28,11 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
+from jaxcab._checks import is_int
 from jaxcab.imaging.grid import PixelGrid
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,10 +48,10 @@ class Cutout:
     def __post_init__(self):
         nx = self.ny if self.nx is None else self.nx
         for name, v in (("row0", self.row0), ("col0", self.col0)):
-            if not _is_int(v):
+            if not is_int(v):
                 raise ValueError(f"Cutout.{name} must be an integer, got {v!r}")
         for name, v in (("ny", self.ny), ("nx", nx)):
-            if not _is_int(v) or v < 1:
+            if not is_int(v) or v < 1:
                 raise ValueError(f"Cutout.{name} must be a positive integer, got {v!r}")
         object.__setattr__(self, "row0", int(self.row0))
         object.__setattr__(self, "col0", int(self.col0))
@@ -255,7 +252,7 @@ def make_cutouts(
        nearest the centred one). With ``grow=False`` all cutouts have the same size ``L``.
     """
     for name, v in (("size", size), ("min_size", min_size), ("shrink_step", shrink_step)):
-        if not _is_int(v) or v < 1:
+        if not is_int(v) or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v!r}")
     if min_size > size:
         raise ValueError(f"min_size={min_size} is larger than size={size}")

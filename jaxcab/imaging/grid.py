@@ -29,12 +29,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from jaxcab._checks import is_int
+
 #: HST-like pixel scale of the paper's mocks (arcsec).
 DEFAULT_PIXEL_SCALE = 0.05
 
 
 def _check_positive_int(name: str, value, owner: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+    if not is_int(value) or value < 1:
         raise ValueError(f"{owner}.{name} must be a positive integer, got {value!r}")
 
 
@@ -144,7 +146,7 @@ class PixelGrid(eqx.Module):
         """The grid grown by ``margin`` pixels on each side (same centre and pixel centres):
         ``(ny + 2 margin, nx + 2 margin)`` pixels. Used to trace rays around a cutout so the
         PSF convolution is exact at the cutout edges."""
-        if isinstance(margin, bool) or not isinstance(margin, int | np.integer) or margin < 0:
+        if not is_int(margin) or margin < 0:
             raise ValueError(f"margin must be an integer >= 0, got {margin!r}")
         m = int(margin)
         return PixelGrid(self.nx + 2 * m, self.ny + 2 * m, self.pixel_scale, self.origin)

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, PRNGKeyArray
 
-from jaxcab._checks import as_float, check_range, is_concrete
+from jaxcab._checks import as_float, check_range, is_concrete, is_int
 
 #: HST-like background rms (photons/s/pixel) and exposure time (s) of the paper's mocks.
 DEFAULT_SIGMA_BKG = 0.0058
@@ -124,7 +124,7 @@ def add_noise(
     """
     model = jnp.asarray(model, dtype=jnp.float64)
     _check_no_nan("model", model)
-    if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
+    if n is not None and (not is_int(n) or n < 1):
         raise ValueError(f"n must be a positive integer or None, got {n!r}")
     return _add_noise(
         key, model, noise, None if n is None else int(n), gaussian_shot_noise, poisson_max
@@ -176,7 +176,7 @@ def resample_residuals(
         raise ValueError(f"mask shape {mask.shape} does not match residuals {residuals.shape}")
     if not mask.any():
         raise ValueError("mask selects no pixel: nothing to resample")
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+    if not is_int(n) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
     pool = jnp.asarray(residuals[mask] / sigma[mask])
     idx = jax.random.randint(key, (int(n), *residuals.shape), 0, pool.shape[0])

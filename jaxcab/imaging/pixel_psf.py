@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxcab._checks import is_concrete
+from jaxcab._checks import is_concrete, is_int
 from jaxcab.imaging.grid import PixelGrid
 
 
@@ -79,7 +79,7 @@ class PixelPSF(eqx.Module):
 
     def __init__(self, kernel: Float[ArrayLike, "ky kx"], supersampling_factor: int = 1):
         s = supersampling_factor
-        if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 1:
+        if not is_int(s) or s < 1:
             raise ValueError(f"PixelPSF.supersampling_factor must be an int >= 1, got {s!r}")
         self.supersampling_factor = int(s)
         if is_concrete(kernel):
@@ -193,7 +193,7 @@ def pixel_blur_operator(
         kernel = psf.pixel_kernel
     if margin is None:
         margin = psf.margin(supersampled_convolution)
-    if isinstance(margin, bool) or not isinstance(margin, int | np.integer) or margin < 0:
+    if not is_int(margin) or margin < 0:
         raise ValueError(f"margin must be an integer >= 0, got {margin!r}")
     return PixelBlur(kernel, grid.pixel_area, s, int(margin), supersampled_convolution)
 

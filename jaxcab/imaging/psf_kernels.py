@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxcab._checks import is_int
 from jaxcab.imaging.pixel_psf import PixelPSF
 
 MOFFAT_BETA = 3.0
@@ -31,9 +32,9 @@ def hst_like_kernel(
     if not (np.isfinite(fwhm) and fwhm > 0 and np.isfinite(pixel_scale) and pixel_scale > 0):
         raise ValueError(f"fwhm and pixel_scale must be > 0, got {fwhm!r}, {pixel_scale!r}")
     s, r_pix = supersampling, radius
-    if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 1 or s % 2 == 0:
+    if not is_int(s) or s < 1 or s % 2 == 0:
         raise ValueError(f"supersampling must be an odd integer >= 1, got {s!r}")
-    if isinstance(r_pix, bool) or not isinstance(r_pix, int | np.integer) or r_pix < 1:
+    if not is_int(r_pix) or r_pix < 1:
         raise ValueError(f"radius must be an integer >= 1 (pixels), got {r_pix!r}")
     n = (2 * r_pix + 1) * s
     d = pixel_scale / s

@@ -41,9 +41,9 @@ from collections.abc import Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
+from jaxcab._checks import is_int
 from jaxcab.imaging import pixel_psf
 from jaxcab.imaging.cutouts import Cutout, stack_cutouts, validate_cutouts
 from jaxcab.imaging.grid import PixelGrid
@@ -96,7 +96,7 @@ class SimulatedImage(eqx.Module):
 
 
 def _check_positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+    if not is_int(value) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
 

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxcab._checks import as_float, check_range, is_concrete
+from jaxcab._checks import as_float, check_range, is_concrete, is_int
 from jaxcab.light.base import LightProfile, _broadcast, _check_amplitudes
 
 
@@ -80,7 +80,7 @@ class Shapelets(LightProfile):
     )
 
     def __check_init__(self):
-        if isinstance(self.n_max, bool) or not isinstance(self.n_max, int | np.integer):
+        if not is_int(self.n_max):
             raise ValueError(f"Shapelets.n_max must be an int >= 0, got {self.n_max!r}")
         if self.n_max < 0:
             raise ValueError(f"Shapelets.n_max must be an int >= 0, got {self.n_max!r}")

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from jaxcab._checks import is_int
 from jaxcab.imaging.cutouts import (
     Cutout,
     cutout_pixel_centres,
@@ -153,7 +154,7 @@ def make_problem(
     cutouts = tuple(cutouts)
     validate_cutouts(frame, cutouts)
     s = supersampling
-    if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 1:
+    if not is_int(s) or s < 1:
         raise ValueError(f"supersampling must be a positive integer, got {s!r}")
     s = int(s)
     opts = dict(supersampled_convolution=supersampled_convolution)
