@@ -21,6 +21,7 @@ from jaxcab.campaign.report import (
     false_positive_table,
     prediction_table,
     systematics_table,
+    true_positive_table,
     write_report,
 )
 from jaxcab.stats import systematic_covariance
@@ -206,13 +207,14 @@ def _csv(path):
 
 
 # ----------------------------------------------------------------------- report numbers
-def _fake_result(k, case, f_true, pred, sigma, group="g"):
+def _fake_result(k, case, f_true, pred, sigma, group="g", f_obs=None):
     settings = dict(cutout_size=40, pixel_scale=0.05, psf_sigma=0.08, supersampling=1)
     fit = lambda p, s: {"F_pred": list(p), "sigma": None if s is None else list(s),  # noqa: E731
                         "converged": True, "sigma_kind": "test"}
     return {"id": f"{case}{k}", "group": group, "case": case, "configuration": "cross",
             "p_min": 1e3, "snr_arc": 50.0, "t": 1.0 + 0.1 * k, "a4": None,
-            "settings": settings, "F_true": list(f_true), "F_obs": list(f_true),
+            "settings": settings, "F_true": list(f_true),
+            "F_obs": list(f_true if f_obs is None else f_obs),
             "fits": {m: fit(p, s) for m, p, s in zip(("epl_shear", "cab"), pred, sigma,
                                                       strict=True)}}
 
@@ -242,6 +244,31 @@ def test_report_tables_count_and_estimate_what_they_say():
     assert row["pcc"] == pytest.approx(np.sign(c) * c**2 / sig**2)
     assert row["cutout_arcsec"] == 2.0 and row["psf_sigma_mas"] == 80
     assert np.isnan(row["paper_sigma_s"])  # case "multipoles" is not a Table sys_uncert row
+
+
+def test_true_positive_table_counts_detections_of_the_perturbed_pairs():
+    rng = np.random.default_rng(2)
+    sigma = np.full(6, 0.03)  # with sigma_meas: sqrt(0.03² + 0.02²) = 0.036
+    res, true_obs = [], []
+    for k, bump in enumerate((0.3, 0.15, 0.08, 0.3)):  # mock 2: 8% < 10%, not perturbed
+        f = rng.normal(0, 0.5, 6)
+        obs = f.copy()
+        obs[[0, 3]] += bump, -0.9 * bump                 # pairs 01 and 12 (image 1 perturbed)
+        cab = f.copy()
+        cab[0] += 0.25 if k == 3 else 0.0                # mock 3: CAB absorbs it on F01
+        macro = obs.copy()                               # the macro reproduces the observation
+        res.append(_fake_result(k, "subhalo", f, (macro, cab), (sigma, sigma), f_obs=obs))
+        true_obs.append((f, obs))
+    res.append(_fake_result(9, "baseline", f, (f, f), (sigma, sigma)))  # not perturbed
+    tp = {r["method"]: r for r in true_positive_table(prediction_table(res))}
+    assert set(tp) == {"EPL+shear", "CAB"} and all(r["case"] == "subhalo" for r in tp.values())
+    c, m = tp["CAB"], tp["EPL+shear"]
+    assert (c["n_mocks"], c["mocks_perturbed_10pct"]) == (4, 3)
+    # CAB: 0.3 / 0.036 = 8.3 sigma, 0.15 -> 4.2 sigma; mock 3: 0.05 off on F01 (its most
+    # perturbed pair: absorbed there) but 0.27 off on F12 -> still detected
+    assert (c["mocks_detected_3sigma"], c["mocks_detected_5sigma"]) == (3, 2)
+    assert c["mocks_detectable_3sigma"] == 3 and c["mocks_absorbed"] == 1 and c["n_nan"] == 0
+    assert (m["mocks_detected_3sigma"], m["mocks_absorbed"]) == (0, 3)
 
 
 def test_example_specs_parse_into_the_paper_suites():

@@ -10,6 +10,12 @@
   10% (|Delta F| = ln 1.1) and 3 sigma / 5 sigma lines (Fig. summary_FR_prediction);
 - ``false_positives.csv``: per case and method, the mocks (and flux ratios) beyond 10%,
   3 sigma, 5 sigma;
+- ``true_positives.csv``: mocks whose observed flux ratios differ from the smooth-lens ones (a
+  subhalo): per case and method, how many have a perturbed pair (|F_obs - F_true| > 10%), on
+  how many the anomaly is detected (the prediction > 3 sigma, > 5 sigma from the observed
+  ratio on a perturbed pair; sigma² = sigma_model² + sigma_meas²), on how many it could be
+  (the anomaly itself > 3 sigma) and on how many the model absorbs it (the prediction nearer
+  the observed ratio than the smooth one on the most perturbed pair) (paper §4.3);
 - ``systematics.csv``: per group with CAB fits, sigma_s and PCC = c² / sigma_s² of
   S = F_true - F_hat (:func:`jaxcab.stats.systematic_covariance`) with bootstrap errors over
   the mocks, in the layout of Table sys_uncert, next to the paper's value where the row
@@ -104,6 +110,38 @@ def false_positive_table(rows: list[dict]) -> list[dict]:
             rec[f"ratios_{name}"] = len(bad)
         rec["n_nan"] = sum(1 for r in rs if not np.isfinite(r["norm_delta_F"]))
         rec["n_unconverged_mocks"] = len({r["id"] for r in rs if not r["converged"]})
+        out.append(rec)
+    return out
+
+
+def true_positive_table(rows: list[dict], sigma_meas: float = SIGMA_MEAS) -> list[dict]:
+    """Per (case, method), over the mocks with a pair perturbed by more than 10%
+    (|F_obs - F_true| > ln 1.1; cases without such mocks are left out): ``mocks_detected_3sigma``
+    / ``_5sigma`` (some perturbed pair with |F_pred - F_obs| / sqrt(sigma² + sigma_meas²) above
+    3 / 5), ``mocks_detectable_3sigma`` (some perturbed pair with |F_obs - F_true| above 3 of
+    the same sigma: a detection is possible), ``mocks_absorbed`` (on the most perturbed pair
+    |F_pred - F_obs| < |F_pred - F_true|), ``n_nan`` (perturbed pairs without a sigma)."""
+    out = []
+    for (case, method), rs in sorted(_by(rows, "case", "method").items(),
+                                     key=lambda kv: (kv[0][0], METHODS.index(kv[0][1]))):
+        pert = _by([r for r in rs if abs(r["F_obs"] - r["F_true"]) > TEN_PERCENT], "id")
+        if not pert:
+            continue
+        rec = {"case": case, "method": METHOD_NAMES[method], "n_mocks": len({r["id"] for r in rs}),
+               "mocks_perturbed_10pct": len(pert)}
+        det3 = det5 = can = absorbed = n_nan = 0
+        for prs in pert.values():
+            tot = np.array([np.sqrt(r["sigma"] ** 2 + sigma_meas**2) for r in prs])
+            off = np.array([abs(r["F_pred"] - r["F_obs"]) for r in prs]) / tot
+            size = np.array([abs(r["F_obs"] - r["F_true"]) for r in prs]) / tot
+            n_nan += int(np.sum(~np.isfinite(tot)))
+            det3 += bool(np.any(off > 3.0))
+            det5 += bool(np.any(off > 5.0))
+            can += bool(np.any(size > 3.0))
+            top = max(prs, key=lambda r: abs(r["F_obs"] - r["F_true"]))
+            absorbed += bool(abs(top["F_pred"] - top["F_obs"]) < abs(top["F_pred"] - top["F_true"]))
+        rec.update(mocks_detected_3sigma=det3, mocks_detected_5sigma=det5,
+                   mocks_detectable_3sigma=can, mocks_absorbed=absorbed, n_nan=n_nan)
         out.append(rec)
     return out
 
@@ -249,9 +287,11 @@ def write_report(campaign_dir: str | Path, out: str | Path | None = None) -> Pat
     out.mkdir(parents=True, exist_ok=True)
     rows = prediction_table(results)
     fp = false_positive_table(rows)
+    tp = true_positive_table(rows)
     sys_rows = systematics_table(results)
     _write_csv(out / "results.csv", rows)
     _write_csv(out / "false_positives.csv", fp)
+    _write_csv(out / "true_positives.csv", tp)
     _write_csv(out / "systematics.csv", sys_rows)
     plot_prediction_errors(rows, out / "prediction_errors.png")
     if sys_rows:
@@ -274,6 +314,11 @@ def write_report(campaign_dir: str | Path, out: str | Path | None = None) -> Pat
           "## Prediction errors\n", "![prediction errors](prediction_errors.png)\n",
           "## False positives (mocks with at least one flux ratio beyond; flux ratios)\n",
           _md_table(fp)]
+    if tp:
+        md += ["## True positives (mocks with a pair perturbed > 10% by a subhalo; detected: "
+               "prediction > 3 / 5 sigma from the observed ratio on a perturbed pair; "
+               "detectable: the anomaly itself > 3 sigma; absorbed: the prediction nearer the "
+               "observed ratio than the smooth one on the most perturbed pair)\n", _md_table(tp)]
     if sys_rows:
         md += ["## CAB systematics (Table sys_uncert layout; errors: bootstrap over mocks)\n",
                _md_table(sys_rows), "## S_ij against |t - 1|\n",
