@@ -59,6 +59,9 @@ def test_spec_ids_are_deterministic_and_follow_the_options():
     t = a.tasks[1]
     assert type(t).from_dict(json.loads(json.dumps(t.to_dict()))) == t
     assert dict(t.mock.overrides)["cutout_size"] == 16 and t.fit["n_realizations"] == 2
+    lap = parse_spec(TINY.format(n=1).replace("macro_starts = 1",
+                                              'macro_starts = 1\nsample = "laplace"'))
+    assert lap.tasks[0].fit["sample"] == "laplace" and lap.tasks[0].id != t.id
 
 
 @pytest.mark.parametrize("edit, match", [
@@ -69,6 +72,7 @@ def test_spec_ids_are_deterministic_and_follow_the_options():
     (('case = "baseline"', 'case = "fancy"'), "case must be"),
     (("n_realizations = 2", "n_realizations = 0"), "n_realizations"),
     (('name = "tiny"', 'name = "a b"'), "name must be"),
+    (("macro_starts = 1", 'macro_starts = 1\nsample = "nuts"'), "fit.sample must be"),
 ])
 def test_bad_specs_raise(edit, match):
     with pytest.raises(ValueError, match=match):

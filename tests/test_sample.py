@@ -116,6 +116,39 @@ def test_cab_uncertainty_follows_appendix_c():
     np.testing.assert_allclose(one.sigma_stat, mcmc, rtol=1e-12)
     with pytest.raises(ValueError, match="sigma_s"):
         cab_uncertainty(per, mcmc, sigma_s=-0.1)
+    # no Sigma_MCMC (e.g. a singular Fisher matrix): the empirical covariance
+    none = cab_uncertainty(per, None)
+    assert none.stat_kind == "empirical"
+    np.testing.assert_allclose(none.sigma_stat, np.cov(per, rowvar=False), rtol=1e-12)
+    with pytest.raises(ValueError, match="N_s >= 2"):
+        cab_uncertainty(per[:1], None)
+
+
+def test_fit_cab_laplace_budget_is_the_fisher_covariance_at_one_best_fit():
+    """sample="laplace": Appendix C's budget with the Fisher covariance at the best fit of the
+    first converged realisation in place of Sigma_MCMC (no draws)."""
+    from jaxcab.fit import fit_cab
+    from jaxcab.fit.fisher import fisher_forecast
+    from jaxcab.likelihood import make_data, make_problem
+    from jaxcab.mocks import make_mock
+
+    mock = make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
+                     supersampling=1, source="sersic", source_size_scale=0.3)
+    r = fit_cab(mock, 3, "truth", seed=1, max_steps=300, sample="laplace")
+    assert r.posterior is None and r.n_converged >= 2, r.converged
+    k = r.sampled_realization
+    assert k == int(np.flatnonzero(r.converged)[0])
+    problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
+    images = np.asarray(mock.noise_realizations(3, jax.random.PRNGKey(1)))
+    fc = fisher_forecast((problem, make_data(problem, images[k], mock.noise)),
+                         (r.model, {n: v[k] for n, v in r.params.items()}), "cab")
+    ref = cab_uncertainty(r.per_realization[r.converged], fc.log_flux_ratio_covariance)
+    assert r.stat_kind == {"mcmc": "laplace", "empirical": "empirical"}[ref.stat_kind]
+    np.testing.assert_allclose(r.sigma_stat, ref.sigma_stat, rtol=1e-6)
+    np.testing.assert_allclose(r.covariance, r.sigma_stat + r.sigma_sys, rtol=1e-12)
+    np.testing.assert_allclose(r.sigma, np.sqrt(np.diag(r.covariance)), rtol=1e-12)
+    with pytest.raises(ValueError, match="sample must be"):
+        fit_cab(mock, 3, "truth", sample="nuts")
 
 
 # ----------------------------------------------------------------- CAB mock (slow)

@@ -55,7 +55,8 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     cab_starts=1,
     macro_init="truth",     # "truth" (true lens, multipoles dropped for EPL+shear) | "generic"
     cab_init="truth",       # "truth" or one of MODELS (init from that macro fit)
-    sample=False,           # NUTS for the sigmas (paper); False: Fisher / realisation scatter
+    sample=False,           # NUTS for the sigmas (paper); "laplace": CAB with Fisher for
+                            # Sigma_MCMC; False: Fisher (macro) / realisation scatter (CAB)
     sample_options={},
     sigma_s=0.030,          # CAB systematic budget (paper Table sys_uncert, baseline)
     pcc=0.24,               # c² / sigma_s²
@@ -139,8 +140,9 @@ def _check_fit(fit: dict, where: str) -> dict:
     if out["macro_init"] not in ("truth", "generic"):
         raise ValueError(f"{where}: fit.macro_init must be 'truth' or 'generic', "
                          f"got {out['macro_init']!r}")
-    if not isinstance(out["sample"], bool):
-        raise ValueError(f"{where}: fit.sample must be true or false, got {out['sample']!r}")
+    if not (isinstance(out["sample"], bool) or out["sample"] == "laplace"):
+        raise ValueError(f"{where}: fit.sample must be true, false or \"laplace\", got "
+                         f"{out['sample']!r}")
     if not isinstance(out["sample_options"], dict):
         raise ValueError(f"{where}: fit.sample_options must be a table")
     for key in ("sigma_s", "pcc"):

@@ -15,7 +15,9 @@ returns a JSON-ready dict (lists and floats only), the record that the store kee
 - ``timings``: ``mock_s``, ``total_s``, per fit ``time_s``.
 
 Uncertainties. ``sample = true``: the paper's (NUTS; macromodel sigma = half-width of the
-central 50% interval, CAB Sigma_stat + Sigma_sys). ``sample = false`` (cheap): macromodel
+central 50% interval, CAB Sigma_stat + Sigma_sys). ``sample = "laplace"``: CAB as the paper's
+but with the Fisher covariance at one realisation's best fit for Sigma_MCMC
+(``fit_cab(sample="laplace")``), macromodel as ``false``. ``sample = false`` (cheap): macromodel
 covariance = Fisher (Laplace) forecast at the best fit (:func:`jaxcab.fit.fisher
 .fisher_forecast`, the mock's noiseless model as expected data); CAB Sigma_stat = the
 empirical covariance of the converged realisations / their number (the standard error of
@@ -56,9 +58,9 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
     t0 = time.perf_counter()
     init = "truth" if fit["macro_init"] == "truth" else None
     r = fit_macromodel(mock, model, seed, init=init, n_starts=fit["macro_starts"],
-                       max_steps=fit["max_steps"], sample=fit["sample"],
+                       max_steps=fit["max_steps"], sample=fit["sample"] is True,
                        sample_options=fit["sample_options"] or None)
-    if fit["sample"]:
+    if fit["sample"] is True:
         cov, kind, sigma = r.covariance.tolist(), "nuts_half_width_50", r.sigma
     else:
         cov, kind = _fisher_cov(mock, r)
@@ -81,7 +83,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
                 sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c)
     ok = np.asarray(r.converged)
     if fit["sample"]:
-        cov, kind = r.covariance.tolist(), f"nuts_{r.stat_kind}+sys"
+        prefix = "" if fit["sample"] == "laplace" else "nuts_"
+        cov, kind = r.covariance.tolist(), f"{prefix}{r.stat_kind}+sys"
     elif (emp := r.empirical_covariance(sigma_s, c)) is not None:
         cov, kind = emp.tolist(), "empirical+sys"
     else:

@@ -18,8 +18,11 @@ the 6 x 6 covariance of the flux-ratio draws, ``sigma`` = the half-width of thei
 credible interval (the paper's choice, §4), ``sigma_std`` their std; CAB: NUTS on one
 realisation gives Sigma_MCMC, ``sigma_stat`` = Sigma_stat (Sigma_MCMC / N_s or the empirical
 fallback, :func:`jaxcab.stats.statistical_covariance`), ``sigma_sys`` = Sigma_sys from
-``(sigma_s, c)``, ``covariance`` = their sum, ``sigma`` = sqrt of its diagonal. With
-``sample=False`` (the default) all of them stay ``None``: nothing is faked.
+``(sigma_s, c)``, ``covariance`` = their sum, ``sigma`` = sqrt of its diagonal. CAB with
+``sample="laplace"``: the same budget with the Laplace (Fisher) covariance of the flux ratios
+at that realisation's best fit in place of Sigma_MCMC (no draws; Fisher/NUTS 0.9-1.1 on the
+test mock of ``examples/fisher_vs_nuts.py``). With ``sample=False`` (the default) all of them
+stay ``None``: nothing is faked.
 """
 
 from __future__ import annotations
@@ -119,7 +122,8 @@ class CABResult:
     0); ``compile_s``, ``run_s`` (the one vmapped call); ``whiten`` the optimiser's
     preconditioner (``minimise(whiten=...)`` repeats a fit exactly). With ``sample=True``
     (Appendix C): ``posterior`` (NUTS on realisation ``sampled_realization``),
-    ``sigma_stat`` (6, 6) Sigma_stat and ``stat_kind`` ("mcmc" | "empirical"),
+    ``sigma_stat`` (6, 6) Sigma_stat and ``stat_kind`` ("mcmc" | "empirical"; with
+    ``sample="laplace"`` "laplace" | "empirical" and no ``posterior``),
     ``sigma_sys`` (6, 6) Sigma_sys of ``(sigma_s, c)``, ``covariance`` (6, 6) their sum,
     ``sigma`` (6,) sqrt of its diagonal; otherwise None.
     """
@@ -467,7 +471,7 @@ def fit_cab(
     n_starts: int = 1,
     max_steps: int = 300,
     images=None,
-    sample: bool = False,
+    sample: bool | str = False,
     sample_options: dict | None = None,
     sigma_s: float = DEFAULT_SIGMA_S,
     c: float | None = None,
@@ -482,11 +486,17 @@ def fit_cab(
     ``mock.noise_realizations(n_realizations, key)`` with a key from ``seed``. ``sample``:
     NUTS (``sample_options``: :func:`~jaxcab.fit.sample.sample_posterior`) on the first
     converged realisation for Sigma_MCMC, then the budget of
-    :func:`~jaxcab.fit.sample.cab_uncertainty` with ``sigma_s`` and ``c`` (default: the
+    :func:`~jaxcab.fit.sample.cab_uncertainty` with ``sigma_s`` and ``c``;
+    ``sample="laplace"``: the Fisher covariance of the flux ratios at that realisation's best
+    fit instead of Sigma_MCMC (:func:`~jaxcab.fit.fisher.fisher_forecast`; seconds, not
+    minutes; where the Fisher matrix cannot be inverted, the empirical fallback). ``sigma_s``
+    and ``c`` default to the
     paper's baseline 0.030 and c = sqrt(0.24) sigma_s; re-estimate them with high-SNR mocks of
     your set-up). ``lens_light``: see :func:`cab_init` (one global lens light, evaluated in
     every cutout). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
     """
+    if sample not in (False, True, "laplace"):
+        raise ValueError(f"sample must be False, True (NUTS) or 'laplace', got {sample!r}")
     if images is None:
         if n_realizations < 1:
             raise ValueError(f"n_realizations must be >= 1, got {n_realizations}")
@@ -528,10 +538,31 @@ def fit_cab(
     k = int(np.flatnonzero(ok)[0])
     data_k = _make_data(mock, problem, images[k])
     params_k = {name: v[k] for name, v in result.params.items()}
-    post = sample_posterior(setup, problem, data_k, params_k,
-                            **_sample_kwargs(setup, params0, seed, sample_options))
-    budget = cab_uncertainty(per[ok], post.covariance, sigma_s=sigma_s, c=c)
+    post = None
+    if sample == "laplace":
+        budget = _laplace_budget(problem, data_k, setup, params_k, per[ok], sigma_s, c)
+    else:
+        post = sample_posterior(setup, problem, data_k, params_k,
+                                **_sample_kwargs(setup, params0, seed, sample_options))
+        budget = cab_uncertainty(per[ok], post.covariance, sigma_s=sigma_s, c=c)
     return dataclasses.replace(
         result, covariance=budget.covariance, sigma=budget.sigma, sigma_stat=budget.sigma_stat,
         sigma_sys=budget.sigma_sys, stat_kind=budget.stat_kind, sigma_s=budget.sigma_s,
         c=budget.c, posterior=post, sampled_realization=k)
+
+
+def _laplace_budget(problem, data_k, setup, params_k, per_ok, sigma_s, c):
+    """cab_uncertainty with the Fisher covariance at one realisation's best fit as
+    Sigma_MCMC ("laplace"); the empirical fallback where the Fisher matrix is singular."""
+    from jaxcab.fit.fisher import fisher_forecast
+
+    try:
+        fc = fisher_forecast((problem, data_k), (setup, params_k), "cab")
+        cov = np.asarray(fc.log_flux_ratio_covariance)
+    except (ValueError, np.linalg.LinAlgError):
+        cov = None
+    if cov is not None and not np.all(np.isfinite(cov)):
+        cov = None
+    budget = cab_uncertainty(per_ok, cov, sigma_s=sigma_s, c=c)
+    return dataclasses.replace(budget, stat_kind="laplace" if budget.stat_kind == "mcmc"
+                               else budget.stat_kind)

@@ -359,22 +359,23 @@ class CABUncertainty:
 
 
 def cab_uncertainty(per_realization: Float[np.ndarray, "n_s 6"],
-                    mcmc_covariance: Float[np.ndarray, "6 6"], *,
+                    mcmc_covariance: Float[np.ndarray, "6 6"] | None, *,
                     sigma_s: float = DEFAULT_SIGMA_S, c: float | None = None,
                     max_ratio: float = 3.0) -> CABUncertainty:
     """Sigma_stat + Sigma_sys of the CAB estimator (Appendix C). ``per_realization``: the
     converged realisations' log flux ratios; ``mcmc_covariance``: Sigma_MCMC of one
-    realisation's posterior; Sigma_stat by :func:`jaxcab.stats.statistical_covariance`
-    (Sigma_MCMC / N_s, or the empirical fallback), for N_s = 1 Sigma_MCMC itself.
-    ``c`` defaults to ``sqrt(DEFAULT_PCC) sigma_s``."""
+    realisation's posterior (None: the empirical covariance, which needs N_s >= 2); Sigma_stat
+    by :func:`jaxcab.stats.statistical_covariance` (Sigma_MCMC / N_s, or the empirical
+    fallback), for N_s = 1 Sigma_MCMC itself. ``c`` defaults to ``sqrt(DEFAULT_PCC) sigma_s``."""
     from jaxcab.stats import statistical_covariance, systematic_covariance_matrix
 
     if not sigma_s >= 0:
         raise ValueError(f"sigma_s must be >= 0, got {sigma_s!r}")
     c = float(np.sqrt(DEFAULT_PCC) * sigma_s) if c is None else float(c)
     per = np.asarray(per_realization, dtype=float)
-    mcmc = np.asarray(mcmc_covariance, dtype=float)
-    if per.ndim == 2 and per.shape[0] == 1 and per.shape[1] == 6 and mcmc.shape == (6, 6):
+    mcmc = None if mcmc_covariance is None else np.asarray(mcmc_covariance, dtype=float)
+    if (mcmc is not None and per.ndim == 2 and per.shape[0] == 1 and per.shape[1] == 6
+            and mcmc.shape == (6, 6)):
         stat, kind = mcmc, "mcmc"
     else:
         stat, kind = statistical_covariance(per, mcmc, max_ratio=max_ratio)
