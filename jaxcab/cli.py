@@ -3,7 +3,8 @@
     jaxcab demo [--quick | --full] [--out DIR] [--resume]     three mocks fitted, table, figures
     jaxcab lens-demo [--out DIR]                              the lens overview figure
     jaxcab simulate --case baseline --configuration cross --p-min 700 --seed 0 [--quick] -o mock.npz
-    jaxcab fit mock.npz --method cab|macro|macro_multipoles [--n-realizations N] [--sample] -o DIR
+    jaxcab fit mock.npz --method cab|macro|macro_multipoles [--n-realizations N] [--sample
+               [--sigma nuts|laplace]] -o DIR
     jaxcab report DIR [DIR ...]                               table + figures of fitted folders
 """
 
@@ -67,6 +68,9 @@ def _add_fit(sub) -> None:
                    help="CAB noise realisations (default 30)")
     p.add_argument("--sample", action="store_true",
                    help="NUTS after the fit: sigma (macromodel), Sigma_stat (CAB)")
+    p.add_argument("--sigma", choices=("nuts", "laplace"), default="nuts",
+                   help="with --sample: NUTS (default, the paper's) or the Fisher matrix at the "
+                        "best fit (laplace: seconds)")
     p.add_argument("--num-warmup", type=int, default=300)
     p.add_argument("--num-samples", type=int, default=500)
     p.add_argument("--n-starts", type=int, default=8, help="optimiser starts (default 8)")
@@ -159,7 +163,7 @@ def _fit(args) -> int:
         print("NOTE: the macromodel starts (or started) at the TRUE lens (--macro-init truth)")
     kw = dict(seed=args.seed, macro_init=macro_init, n_realizations=args.n_realizations,
               sample=args.sample, nuts=nuts, n_starts=args.n_starts, max_steps=args.max_steps,
-              cab_init=cab_init)
+              cab_init=cab_init, macro_sigma=args.sigma, cab_sigma=args.sigma)
     print(f"fitting {args.mock} by {args.method} ...")
     result, view, info = run_fit(mock, args.method, **kw)
     info["mock_file"] = str(args.mock)

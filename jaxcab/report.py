@@ -62,7 +62,7 @@ def laplace_sigma(mock: Mock, result: FitResult) -> FitResult:
 def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
             cab_init: FitResult | str | None = None, n_realizations: int = 30,
             sample: bool = True, nuts: dict | None = None, n_starts: int = 4,
-            max_steps: int = 300, macro_sigma: str = "nuts",
+            max_steps: int = 300, macro_sigma: str = "nuts", cab_sigma: str = "nuts",
             log: Callable[[str], None] = print):
     """Fit ``mock`` by ``method`` (one of :data:`METHODS`); returns ``(result, view, info)``.
 
@@ -74,12 +74,15 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
     sampler options (``num_warmup``, ``num_samples``, ``chunk_size``) when ``sample``.
     ``macro_sigma``: with ``sample``, the macromodel's sigma from ``"nuts"`` (the default, the
     paper's MCMC: the 50% half-width of the posterior draws) or ``"laplace"``
-    (:func:`laplace_sigma`: the Fisher matrix at the best fit, no sampling).
+    (:func:`laplace_sigma`: the Fisher matrix at the best fit, no sampling). ``cab_sigma``:
+    with ``sample``, CAB's Sigma_MCMC from ``"nuts"`` (the paper's) or ``"laplace"``
+    (``fit_cab(sample="laplace")``).
     """
     from jaxcab.plots.fit import fit_view
 
-    if macro_sigma not in ("laplace", "nuts"):
-        raise ValueError(f"macro_sigma must be 'laplace' or 'nuts', got {macro_sigma!r}")
+    for name, v in (("macro_sigma", macro_sigma), ("cab_sigma", cab_sigma)):
+        if v not in ("laplace", "nuts"):
+            raise ValueError(f"{name} must be 'laplace' or 'nuts', got {v!r}")
 
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -108,12 +111,14 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
             cab_init = fit_macromodel(mock, "epl_shear", seed=seed, init=macro_init,
                                       n_starts=n_starts, max_steps=max_steps)
         info["cab_init"] = cab_init if isinstance(cab_init, str) else "macro"
+        info["cab_sigma"] = cab_sigma if sample else "none"
         if isinstance(cab_init, str) and cab_init != "truth":
             raise ValueError(f"cab_init must be a FitResult, 'truth' or None, got {cab_init!r}")
         images = np.asarray(mock.noise_realizations(n_realizations, jax.random.PRNGKey(seed)))
         kw = dict(init=cab_init, seed=seed, images=images, max_steps=max_steps)
         try:
-            result = fit_cab(mock, n_realizations, sample=sample, sample_options=nuts, **kw)
+            cab_sample = "laplace" if sample and cab_sigma == "laplace" else sample
+            result = fit_cab(mock, n_realizations, sample=cab_sample, sample_options=nuts, **kw)
         except ValueError as err:  # no converged realisation to sample from: keep the fits
             if not (sample and "no realisation converged" in str(err)):
                 raise

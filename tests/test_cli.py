@@ -27,6 +27,14 @@ def test_parser_rejects_bad_arguments(capsys):
     args = build_parser().parse_args(["demo"])
     assert args.size == "standard" and args.out == "jaxcab_demo"
     assert build_parser().parse_args(["demo", "--full"]).size == "full"
+    fit = ["fit", "m.npz", "--method", "cab", "-o", "d", "--sample"]
+    assert build_parser().parse_args(fit).sigma == "nuts"
+    assert build_parser().parse_args([*fit, "--sigma", "laplace"]).sigma == "laplace"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([*fit, "--sigma", "mcmc"])
+    from jaxcab.report import run_fit
+    with pytest.raises(ValueError, match="cab_sigma must be"):
+        run_fit(None, "cab", cab_sigma="mcmc")
 
 
 def test_errors_are_reported_not_raised(tmp_path, capsys):
