@@ -62,6 +62,13 @@ def test_spec_ids_are_deterministic_and_follow_the_options():
     lap = parse_spec(TINY.format(n=1).replace("macro_starts = 1",
                                               'macro_starts = 1\nsample = "laplace"'))
     assert lap.tasks[0].fit["sample"] == "laplace" and lap.tasks[0].id != t.id
+    # an option added later keeps the ids of specs without it (at its default) ...
+    same = parse_spec(TINY.format(n=1).replace("macro_starts = 1",
+                                               'macro_starts = 1\ncab_exclude = "none"'))
+    assert same.tasks[0].id == t.id
+    far = parse_spec(TINY.format(n=1).replace("macro_starts = 1",
+                                              'macro_starts = 1\ncab_exclude = "far_side"'))
+    assert far.tasks[0].id != t.id  # ... and changes them otherwise
 
 
 @pytest.mark.parametrize("edit, match", [
@@ -73,6 +80,7 @@ def test_spec_ids_are_deterministic_and_follow_the_options():
     (("n_realizations = 2", "n_realizations = 0"), "n_realizations"),
     (('name = "tiny"', 'name = "a b"'), "name must be"),
     (("macro_starts = 1", 'macro_starts = 1\nsample = "nuts"'), "fit.sample must be"),
+    (("macro_starts = 1", 'macro_starts = 1\ncab_exclude = "all"'), "fit.cab_exclude must be"),
 ])
 def test_bad_specs_raise(edit, match):
     with pytest.raises(ValueError, match=match):

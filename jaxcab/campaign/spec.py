@@ -61,8 +61,14 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     sigma_s=0.030,          # CAB systematic budget (paper Table sys_uncert, baseline)
     pcc=0.24,               # c² / sigma_s²
     max_retries=1,          # reruns of a task whose worker process died
+    cab_exclude="none",     # CAB pixels left out: "none" (the paper's) | "far_side" (of the
+                            # critical curves of the CAB's starting lens; jaxcab.fit.far_side)
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
+
+#: options added after campaigns were run: left out of the task-id hash at these values, so
+#: the ids (and stored results) of the specs that predate them stay the same
+_LATE_DEFAULTS = {"cab_exclude": "none"}
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -145,6 +151,9 @@ def _check_fit(fit: dict, where: str) -> dict:
                          f"{out['sample']!r}")
     if not isinstance(out["sample_options"], dict):
         raise ValueError(f"{where}: fit.sample_options must be a table")
+    if out["cab_exclude"] not in ("none", "far_side"):
+        raise ValueError(f"{where}: fit.cab_exclude must be \"none\" or \"far_side\", got "
+                         f"{out['cab_exclude']!r}")
     for key in ("sigma_s", "pcc"):
         v = out[key]
         if not (isinstance(v, int | float) and 0 <= v and (key == "sigma_s" or v <= 1)):
@@ -159,6 +168,7 @@ def _check_mock(mock: dict, where: str) -> dict:
 
 
 def _task_id(label: str, spec: MockSpec, fit: dict) -> str:
+    fit = {k: v for k, v in fit.items() if not (k in _LATE_DEFAULTS and v == _LATE_DEFAULTS[k])}
     payload = json.dumps({"mock": dataclasses.asdict(spec), "fit": fit}, sort_keys=True,
                          default=str)
     digest = hashlib.sha256(payload.encode()).hexdigest()[:10]

@@ -80,7 +80,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     t0 = time.perf_counter()
     r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
                 max_steps=fit["max_steps"], sample=fit["sample"],
-                sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c)
+                sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c,
+                exclude=None if fit.get("cab_exclude", "none") == "none" else fit["cab_exclude"])
     ok = np.asarray(r.converged)
     if fit["sample"]:
         prefix = "" if fit["sample"] == "laplace" else "nuts_"
@@ -93,7 +94,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
             "sigma_kind": kind, "converged": bool(ok.any()), "n_converged": int(ok.sum()),
             "n_realizations": int(ok.size), "per_realization": r.per_realization.tolist(),
             "loss": np.min(r.losses, axis=1).tolist(), "loss_start": float(r.loss_start),
-            "n_pixels": sum(c.ny * c.nx for c in mock.cutouts),
+            "n_pixels": sum(c.ny * c.nx for c in mock.cutouts) - r.excluded_pixels,
+            "excluded_pixels": r.excluded_pixels,
             "init": init_name, "compile_s": r.compile_s, "run_s": r.run_s,
             "time_s": time.perf_counter() - t0}
 

@@ -10,6 +10,7 @@ noise realisations, and the result objects (paper §3.2).
 """
 
 from jaxcab.fit.cutout_check import CutoutCheck, cab_cutout_check, with_cutout_size
+from jaxcab.fit.far_side import far_side_mask
 from jaxcab.fit.models import (
     CABModel,
     MacroModel,
@@ -39,7 +40,7 @@ __all__ = [
     "MacroModel",
     "Optimisation", "ParameterSpace", "Positive", "SignedLog", "Transform", "amplitude_angle",
     "cab_cutout_check", "cab_init", "cab_magnifications", "cab_model_from_lens", "components",
-    "ellipticity_from_q_phi", "fd_hessian", "fit_cab", "fit_macromodel", "loss_function",
-    "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity", "source_params",
-    "with_cutout_size",
+    "ellipticity_from_q_phi", "far_side_mask", "fd_hessian", "fit_cab", "fit_macromodel",
+    "loss_function", "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity",
+    "source_params", "with_cutout_size",
 ]

@@ -52,7 +52,7 @@ from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
 from jaxcab.imaging.cutouts import stack_cutouts
 from jaxcab.lensing import magnification
 from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
-from jaxcab.likelihood.problem import make_data, problem_for
+from jaxcab.likelihood.problem import exclude_pixels, make_data, problem_for
 from jaxcab.mocks.mock import Mock
 from jaxcab.mocks.sources import SersicSourceParams
 from jaxcab.observation import Observation
@@ -125,7 +125,8 @@ class CABResult:
     ``sigma_stat`` (6, 6) Sigma_stat and ``stat_kind`` ("mcmc" | "empirical"; with
     ``sample="laplace"`` "laplace" | "empirical" and no ``posterior``),
     ``sigma_sys`` (6, 6) Sigma_sys of ``(sigma_s, c)``, ``covariance`` (6, 6) their sum,
-    ``sigma`` (6,) sqrt of its diagonal; otherwise None.
+    ``sigma`` (6,) sqrt of its diagonal; otherwise None. ``excluded_pixels``: cutout pixels
+    left out of the likelihood (``fit_cab(exclude=...)``).
     """
 
     model: CABModel
@@ -150,6 +151,7 @@ class CABResult:
     c: float | None = None
     posterior: Posterior | None = None
     sampled_realization: int | None = None
+    excluded_pixels: int = 0
 
     @property
     def converged_all(self) -> bool:
@@ -476,6 +478,7 @@ def fit_cab(
     sigma_s: float = DEFAULT_SIGMA_S,
     c: float | None = None,
     lens_light="auto",
+    exclude=None,
     **minimise_options: Any,
 ) -> CABResult:
     """CAB fits of ``n_realizations`` noise realisations of the mock's noiseless model
@@ -493,7 +496,11 @@ def fit_cab(
     and ``c`` default to the
     paper's baseline 0.030 and c = sqrt(0.24) sigma_s; re-estimate them with high-SNR mocks of
     your set-up). ``lens_light``: see :func:`cab_init` (one global lens light, evaluated in
-    every cutout). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
+    every cutout). ``exclude``: pixels left out of the likelihood, None (all cutout pixels,
+    the paper's), a boolean frame mask, or ``"far_side"``: in each cutout the pixels beyond a
+    critical curve of the lens the CAB starts from (the truth's smooth lens, or the
+    macromodel of a :class:`FitResult`; :mod:`jaxcab.fit.far_side`). ``excluded_pixels`` of
+    the result counts them. Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
     """
     if sample not in (False, True, "laplace"):
         raise ValueError(f"sample must be False, True (NUTS) or 'laplace', got {sample!r}")
@@ -519,6 +526,12 @@ def fit_cab(
         images = images[None]
     mock, problem, data = _problem_and_data(mock_or_data, images)
     setup, params0 = cab_init(mock, init, lens_light)
+    n_excluded = 0
+    if exclude is not None:
+        n_before = int(np.sum(np.asarray(problem.mask)))
+        problem = exclude_pixels(problem, _excluded(mock, init, exclude))
+        n_excluded = n_before - int(np.sum(np.asarray(problem.mask)))
+        data = _make_data(mock, problem, images)
     opt = minimise(setup, problem, data, params0, n_starts=n_starts,
                    key=jax.random.PRNGKey(seed), max_steps=max_steps, **minimise_options)
     params = jax.vmap(setup.space.to_constrained)(jnp.asarray(opt.u_best))
@@ -529,7 +542,7 @@ def fit_cab(
         model=setup, init=_np(params0), params=_np(params), per_realization=per,
         log_flux_ratios=np.asarray(est), converged=ok, losses=opt.loss, steps=opt.num_steps,
         best=opt.best, loss_start=opt.loss_start, compile_s=opt.compile_s, run_s=opt.run_s,
-        whiten=opt.whiten,
+        whiten=opt.whiten, excluded_pixels=n_excluded,
     )
     if not sample:
         return result
@@ -549,6 +562,25 @@ def fit_cab(
         result, covariance=budget.covariance, sigma=budget.sigma, sigma_stat=budget.sigma_stat,
         sigma_sys=budget.sigma_sys, stat_kind=budget.stat_kind, sigma_s=budget.sigma_s,
         c=budget.c, posterior=post, sampled_realization=k)
+
+
+def _excluded(mock, init, exclude) -> np.ndarray:
+    """The frame mask of ``fit_cab(exclude=...)``."""
+    if isinstance(exclude, str):
+        if exclude != "far_side":
+            raise ValueError(f"exclude must be None, 'far_side' or a boolean frame mask, got "
+                             f"{exclude!r}")
+        from jaxcab.fit.far_side import far_side_mask
+
+        if isinstance(init, FitResult):
+            lens, x, y = init.lens, init.params["ps_x"], init.params["ps_y"]
+        elif isinstance(init, str) and init == "truth":
+            lens, x, y = mock.smooth_lens, mock.truth.x_images, mock.truth.y_images
+        else:
+            raise ValueError("exclude='far_side' places the critical curves with the lens the "
+                             "CAB starts from: init='truth' or a FitResult (or pass the mask)")
+        return far_side_mask(mock.frame, mock.cutouts, lens, x, y)
+    return np.asarray(exclude)
 
 
 def _laplace_budget(problem, data_k, setup, params_k, per_ok, sigma_s, c):

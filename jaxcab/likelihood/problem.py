@@ -181,6 +181,25 @@ def make_problem(
     )
 
 
+def exclude_pixels(problem: CutoutProblem,
+                   excluded: Bool[ArrayLike, "ny nx"]) -> CutoutProblem:
+    """``problem`` with the frame pixels where ``excluded`` is True left out of the likelihood
+    (the mask is data: no recompilation). The model is still rendered there (the PSF
+    blurs light across the boundary). ``ValueError`` for a mask of another shape than the
+    frame, or one that leaves a cutout without pixels."""
+    ex = np.asarray(excluded)
+    if ex.shape != problem.frame.shape or ex.dtype != bool:
+        raise ValueError(f"excluded must be a boolean frame mask of shape {problem.frame.shape}, "
+                         f"got {ex.dtype} {ex.shape}")
+    stack, _ = stack_cutouts(jnp.asarray(ex, jnp.float64), problem.cutouts,
+                             pad_to=problem.shape[1:])
+    mask = np.asarray(problem.mask) & ~(np.asarray(stack) > 0.5)
+    if np.any(mask.sum(axis=(1, 2)) == 0):
+        raise ValueError("excluded leaves a cutout without pixels: cutouts "
+                         f"{np.flatnonzero(mask.sum(axis=(1, 2)) == 0).tolist()}")
+    return eqx.tree_at(lambda q: q.mask, problem, jnp.asarray(mask))
+
+
 def problem_for(observed, **kwargs) -> CutoutProblem:
     """:func:`make_problem` of a :class:`~jaxcab.mocks.mock.Mock` or an
     :class:`~jaxcab.observation.Observation` (its frame, cutouts, PSF, supersampling),
