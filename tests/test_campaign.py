@@ -65,10 +65,11 @@ def test_spec_ids_are_deterministic_and_follow_the_options():
     # an option added later keeps the ids of specs without it (at its default) ...
     same = parse_spec(TINY.format(n=1).replace("macro_starts = 1",
                                                'macro_starts = 1\ncab_exclude = "none"'))
-    assert same.tasks[0].id == t.id
+    plain = parse_spec(TINY.format(n=1)).tasks[0]
+    assert same.tasks[0].id == plain.id
     far = parse_spec(TINY.format(n=1).replace("macro_starts = 1",
                                               'macro_starts = 1\ncab_exclude = "far_side"'))
-    assert far.tasks[0].id != t.id  # ... and changes them otherwise
+    assert far.tasks[0].id != plain.id  # ... and changes them otherwise
 
 
 @pytest.mark.parametrize("edit, match", [
