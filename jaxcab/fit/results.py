@@ -443,22 +443,32 @@ def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     return with_lens_light(model, params, comps)
 
 
+def _start_lens(mock, init):
+    """``(lens, x_images, y_images)`` the CAB starts from: the smooth true lens at the true
+    images (``init="truth"``) or a macromodel fit's lens at its fitted images; None for a
+    ``(CABModel, params)`` start."""
+    if isinstance(init, FitResult):
+        return init.lens, jnp.asarray(init.params["ps_x"]), jnp.asarray(init.params["ps_y"])
+    if isinstance(init, str) and init == "truth":
+        return mock.smooth_lens, mock.truth.x_images, mock.truth.y_images
+    return None
+
+
 def _cab_init(mock: Mock, init) -> tuple[CABModel, dict]:
     if isinstance(init, str):
         if init != "truth":
             raise ValueError(f"init must be 'truth', a FitResult or (CABModel, params), "
                              f"got {init!r}")
-        t = mock.truth
-        m = t.lens_params.macro
-        return cab_model_from_lens(mock.smooth_lens, t.x_images, t.y_images,
-                                   _truth_source(mock), center=(m.center_x, m.center_y))
+        m = mock.truth.lens_params.macro
+        return cab_model_from_lens(*_start_lens(mock, init), _truth_source(mock),
+                                   center=(m.center_x, m.center_y))
     if isinstance(init, FitResult):
         p = {k: jnp.asarray(v) for k, v in init.params.items()}
         src = {k: p[k] for k in ("source_center", "R_sersic", "n_sersic", "e_source",
                                  "beta_shapelets")}
         c = p["center_lens"]
-        return cab_model_from_lens(init.lens, p["ps_x"], p["ps_y"], src,
-                                   n_max=init.model.n_max, center=(float(c[0]), float(c[1])))
+        return cab_model_from_lens(*_start_lens(mock, init), src, n_max=init.model.n_max,
+                                   center=(float(c[0]), float(c[1])))
     if isinstance(init, tuple) and len(init) == 2 and isinstance(init[0], CABModel):
         return init[0], dict(init[1])
     raise ValueError(f"init must be 'truth', a FitResult or (CABModel, params), got {init!r}")
@@ -572,14 +582,11 @@ def _excluded(mock, init, exclude) -> np.ndarray:
                              f"{exclude!r}")
         from jaxcab.fit.far_side import far_side_mask
 
-        if isinstance(init, FitResult):
-            lens, x, y = init.lens, init.params["ps_x"], init.params["ps_y"]
-        elif isinstance(init, str) and init == "truth":
-            lens, x, y = mock.smooth_lens, mock.truth.x_images, mock.truth.y_images
-        else:
+        start = _start_lens(mock, init)
+        if start is None:
             raise ValueError("exclude='far_side' places the critical curves with the lens the "
                              "CAB starts from: init='truth' or a FitResult (or pass the mask)")
-        return far_side_mask(mock.frame, mock.cutouts, lens, x, y)
+        return far_side_mask(mock.frame, mock.cutouts, *start)
     return np.asarray(exclude)
 
 
