@@ -66,9 +66,9 @@ FIT_DEFAULTS: dict[str, Any] = dict(
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
-#: options added after campaigns were run: left out of the task-id hash at these values, so
+#: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
-_LATE_DEFAULTS = {"cab_exclude": "none"}
+_LATE_KEYS = ("cab_exclude",)
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -168,7 +168,7 @@ def _check_mock(mock: dict, where: str) -> dict:
 
 
 def _task_id(label: str, spec: MockSpec, fit: dict) -> str:
-    fit = {k: v for k, v in fit.items() if not (k in _LATE_DEFAULTS and v == _LATE_DEFAULTS[k])}
+    fit = {k: v for k, v in fit.items() if not (k in _LATE_KEYS and v == FIT_DEFAULTS[k])}
     payload = json.dumps({"mock": dataclasses.asdict(spec), "fit": fit}, sort_keys=True,
                          default=str)
     digest = hashlib.sha256(payload.encode()).hexdigest()[:10]

@@ -191,9 +191,8 @@ def exclude_pixels(problem: CutoutProblem,
     if ex.shape != problem.frame.shape or ex.dtype != bool:
         raise ValueError(f"excluded must be a boolean frame mask of shape {problem.frame.shape}, "
                          f"got {ex.dtype} {ex.shape}")
-    stack, _ = stack_cutouts(jnp.asarray(ex, jnp.float64), problem.cutouts,
-                             pad_to=problem.shape[1:])
-    mask = np.asarray(problem.mask) & ~(np.asarray(stack) > 0.5)
+    stack, _ = stack_cutouts(jnp.asarray(ex), problem.cutouts, pad_to=problem.shape[1:])
+    mask = np.asarray(problem.mask) & ~np.asarray(stack)
     if np.any(mask.sum(axis=(1, 2)) == 0):
         raise ValueError("excluded leaves a cutout without pixels: cutouts "
                          f"{np.flatnonzero(mask.sum(axis=(1, 2)) == 0).tolist()}")
