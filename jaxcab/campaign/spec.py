@@ -63,12 +63,15 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     max_retries=1,          # reruns of a task whose worker process died
     cab_exclude="none",     # CAB pixels left out: "none" (the paper's) | "far_side" (of the
                             # critical curves of the CAB's starting lens; jaxcab.fit.far_side)
+    cab_n_max=5,            # the CAB source's shapelet order (the paper's 5)
+    cab_cutout_size=0,      # the CAB's default cutout side in pixels (0: the mock's cutouts;
+                            # else remade around the true images, jaxcab.fit.with_cutout_size)
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
 #: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
-_LATE_KEYS = ("cab_exclude",)
+_LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -154,6 +157,13 @@ def _check_fit(fit: dict, where: str) -> dict:
     if out["cab_exclude"] not in ("none", "far_side"):
         raise ValueError(f"{where}: fit.cab_exclude must be \"none\" or \"far_side\", got "
                          f"{out['cab_exclude']!r}")
+    for key, lo in (("cab_n_max", 0), ("cab_cutout_size", 0)):
+        v = out[key]
+        if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo):
+            raise ValueError(f"{where}: fit.{key} must be an integer >= {lo}, got {v!r}")
+    if 0 < out["cab_cutout_size"] < 10:
+        raise ValueError(f"{where}: fit.cab_cutout_size must be 0 (the mock's) or >= 10 "
+                         f"pixels, got {out['cab_cutout_size']}")
     for key in ("sigma_s", "pcc"):
         v = out[key]
         if not (isinstance(v, int | float) and 0 <= v and (key == "sigma_s" or v <= 1)):

@@ -73,15 +73,20 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
 
 
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
+    from jaxcab.fit.cutout_check import with_cutout_size
     from jaxcab.fit.results import fit_cab
 
     sigma_s = float(fit["sigma_s"])
     c = float(np.sqrt(fit["pcc"])) * sigma_s
     t0 = time.perf_counter()
+    size = fit.get("cab_cutout_size", 0)
+    if size:
+        mock = with_cutout_size(mock, size)
     r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
                 max_steps=fit["max_steps"], sample=fit["sample"],
                 sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c,
-                exclude=None if fit.get("cab_exclude", "none") == "none" else fit["cab_exclude"])
+                exclude=None if fit.get("cab_exclude", "none") == "none" else fit["cab_exclude"],
+                n_max=fit.get("cab_n_max", 5))
     ok = np.asarray(r.converged)
     if fit["sample"]:
         prefix = "" if fit["sample"] == "laplace" else "nuts_"
@@ -95,7 +100,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
             "n_realizations": int(ok.size), "per_realization": r.per_realization.tolist(),
             "loss": np.min(r.losses, axis=1).tolist(), "loss_start": float(r.loss_start),
             "n_pixels": sum(c.ny * c.nx for c in mock.cutouts) - r.excluded_pixels,
-            "excluded_pixels": r.excluded_pixels,
+            "excluded_pixels": r.excluded_pixels, "n_max": r.model.n_max,
+            "cutout_sides": [[cut.ny, cut.nx] for cut in mock.cutouts],
             "init": init_name, "compile_s": r.compile_s, "run_s": r.run_s,
             "time_s": time.perf_counter() - t0}
 

@@ -106,6 +106,13 @@ def _check_n_lens_light(owner: str, n) -> None:
         raise ValueError(f"{owner}.n_lens_light must be an integer >= 0, got {n!r}")
 
 
+def check_n_max(owner: str, n) -> None:
+    """``ValueError`` unless the shapelet order ``n`` is an integer >= 0."""
+    if not is_int(n) or n < 0:
+        raise ValueError(f"{owner}.n_max (the source's shapelet order) must be an integer "
+                         f">= 0, got {n!r}")
+
+
 def build_lens_light(params: Params, n: int):
     """The ``n`` lens-light Sérsic components (unit amplitudes: solved linearly)."""
     cx, cy = params["lens_light_center"][0], params["lens_light_center"][1]
@@ -203,6 +210,7 @@ class MacroModel(eqx.Module):
 
     def __check_init__(self):
         _check_n_lens_light("MacroModel", self.n_lens_light)
+        check_n_max("MacroModel", self.n_max)
 
     @property
     def space(self) -> ParameterSpace:
@@ -310,6 +318,7 @@ class CABModel(eqx.Module):
 
     def __check_init__(self):
         _check_n_lens_light("CABModel", self.n_lens_light)
+        check_n_max("CABModel", self.n_max)
         if self.quasar_source.shape != (2,):
             raise ValueError(f"CABModel.quasar_source must have shape (2,), got "
                              f"{self.quasar_source.shape}")

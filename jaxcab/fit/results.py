@@ -294,6 +294,7 @@ def fit_macromodel(
     sample: bool = False,
     sample_options: dict | None = None,
     lens_light="auto",
+    n_max: int = 5,
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
@@ -315,13 +316,14 @@ def fit_macromodel(
     ``covariance``, ``sigma``, ``sigma_std``, ``posterior``. ``lens_light``: the deflector's
     light, elliptical Sérsics solved linearly with the other amplitudes (see
     :func:`lens_light_components`; default ``"auto"``: modelled on a mock made with it, its
-    true shapes as the initial guess for every ``init``). Other keywords go to
-    :func:`~jaxcab.fit.optimise.minimise`.
+    true shapes as the initial guess for every ``init``). ``n_max``: the shapelet order of
+    the source (the paper's 5; :func:`~jaxcab.fit.source_order.select_n_max` compares orders
+    by BIC). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
     """
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     mock, problem, data = _problem_and_data(mock_or_data)
-    setup = MacroModel(multipoles=model == "epl_shear_multipoles")
+    setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max)
     if image_positions is None:
         image_positions = _quasar_positions(mock)
     x_obs, y_obs = check_image_positions(*image_positions)
@@ -489,6 +491,7 @@ def fit_cab(
     c: float | None = None,
     lens_light="auto",
     exclude=None,
+    n_max: int | None = None,
     **minimise_options: Any,
 ) -> CABResult:
     """CAB fits of ``n_realizations`` noise realisations of the mock's noiseless model
@@ -510,7 +513,9 @@ def fit_cab(
     the paper's), a boolean frame mask, or ``"far_side"``: in each cutout the pixels beyond a
     critical curve of the lens the CAB starts from (the truth's smooth lens, or the
     macromodel of a :class:`FitResult`; :mod:`jaxcab.fit.far_side`). ``excluded_pixels`` of
-    the result counts them. Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
+    the result counts them. ``n_max``: the source's shapelet order, None for the start's (the
+    macromodel fit's, else the paper's 5). Other keywords go to
+    :func:`~jaxcab.fit.optimise.minimise`.
     """
     if sample not in (False, True, "laplace"):
         raise ValueError(f"sample must be False, True (NUTS) or 'laplace', got {sample!r}")
@@ -536,6 +541,8 @@ def fit_cab(
         images = images[None]
     mock, problem, data = _problem_and_data(mock_or_data, images)
     setup, params0 = cab_init(mock, init, lens_light)
+    if n_max is not None:
+        setup = dataclasses.replace(setup, n_max=n_max)
     n_excluded = 0
     if exclude is not None:
         n_before = int(np.sum(np.asarray(problem.mask)))
