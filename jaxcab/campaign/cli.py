@@ -1,4 +1,4 @@
-"""``jaxcab campaign run | status | report``: the campaign sub-commands.
+"""``jaxcab campaign run | status | report | robustness``: the campaign sub-commands.
 
 Wire them into a parser with :func:`add_campaign_parser` and dispatch with
 :func:`run_campaign_command` (``args.campaign_command`` is set)."""
@@ -37,6 +37,12 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     rep.add_argument("dir", help="campaign folder")
     rep.add_argument("--out", default=None, help="report folder (default: DIR/report)")
     rep.set_defaults(func=cmd_report)
+    rob = sub.add_parser("robustness", help="the CAB robustness check: a base campaign and "
+                         "its variants (the same mocks refitted), combined mock by mock")
+    rob.add_argument("base", help="campaign folder of the base analysis")
+    rob.add_argument("variants", nargs="+", help="campaign folders of the variants")
+    rob.add_argument("--out", default=None, help="report folder (default: BASE/robustness)")
+    rob.set_defaults(func=cmd_robustness)
     return p
 
 
@@ -83,6 +89,15 @@ def cmd_status(args) -> int:
     if args.failures:
         for tid in sorted(store.failed_ids()):
             print(f"  FAILED {tid}: {store.failure(tid)['error'][:300]}")
+    return 0
+
+
+def cmd_robustness(args) -> int:
+    from jaxcab.campaign.robustness import write_robustness_report
+
+    out = args.out or str(Path(args.base) / "robustness")
+    path = write_robustness_report(args.base, args.variants, out)
+    print(f"report written to {path}")
     return 0
 
 

@@ -6,7 +6,9 @@ noise realisations, and the result objects (paper §3.2).
 - ``optimise``: :func:`minimise` (BFGS, whitened, multi-start, vmapped);
 - ``results``: :func:`fit_macromodel` -> :class:`FitResult`, :func:`fit_cab` ->
   :class:`CABResult`;
-- ``cutout_check``: :func:`cab_cutout_check`, the CAB prediction at several cutout sizes.
+- ``cutout_check``: :func:`cab_cutout_check`, the CAB prediction at several cutout sizes;
+- ``robustness``: :func:`cab_robustness_check`, the CAB prediction under variants of the
+  analysis (cutout size, source model) and a covariance that includes their shifts.
 """
 
 from jaxcab.fit.cutout_check import CutoutCheck, cab_cutout_check, with_cutout_size
@@ -21,6 +23,7 @@ from jaxcab.fit.models import (
 )
 from jaxcab.fit.optimise import Optimisation, fd_hessian, loss_function, make_starts, minimise
 from jaxcab.fit.results import CABResult, FitResult, cab_init, fit_cab, fit_macromodel
+from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check, robust_covariance
 from jaxcab.fit.transforms import (
     Ellipticity,
     Identity,
@@ -37,10 +40,10 @@ from jaxcab.fit.transforms import (
 
 __all__ = [
     "CABModel", "CABResult", "CutoutCheck", "Ellipticity", "FitResult", "Identity", "Interval",
-    "MacroModel",
-    "Optimisation", "ParameterSpace", "Positive", "SignedLog", "Transform", "amplitude_angle",
-    "cab_cutout_check", "cab_init", "cab_magnifications", "cab_model_from_lens", "components",
-    "ellipticity_from_q_phi", "far_side_mask", "fd_hessian", "fit_cab", "fit_macromodel",
-    "loss_function", "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity",
+    "MacroModel", "Optimisation", "ParameterSpace", "Positive", "RobustnessCheck", "SignedLog",
+    "Transform", "amplitude_angle", "cab_cutout_check", "cab_init", "cab_magnifications",
+    "cab_model_from_lens", "cab_robustness_check", "components", "ellipticity_from_q_phi",
+    "far_side_mask", "fd_hessian", "fit_cab", "fit_macromodel", "loss_function",
+    "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity", "robust_covariance",
     "source_params", "with_cutout_size",
 ]

@@ -22,13 +22,13 @@ therefore no proof of robustness at this SNR.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 from collections.abc import Sequence
 
 import numpy as np
 
 from jaxcab._checks import is_int
-from jaxcab.fit.results import CABResult, fit_cab
+from jaxcab.fit.results import CABResult
+from jaxcab.fit.robustness import cab_robustness_check
 from jaxcab.fit.sample import DEFAULT_SIGMA_S
 from jaxcab.imaging.cutouts import make_cutouts
 from jaxcab.mocks import Mock
@@ -76,15 +76,6 @@ class CutoutCheck:
     max_shift: float
 
 
-def _sigma(result: CABResult, sigma_s: float, c: float | None) -> np.ndarray:
-    cov = result.covariance
-    if cov is None:
-        cov = result.empirical_covariance(sigma_s, c)
-    if cov is None:
-        return np.full(6, np.nan)
-    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
-
-
 def cab_cutout_check(mock_or_data: Mock | Observation, sizes: Sequence[int] = (40, 30),
                      n_realizations: int = 30, init="truth", seed: int = 0, *,
                      min_size: int = 10, sigma_s: float = DEFAULT_SIGMA_S,
@@ -92,23 +83,13 @@ def cab_cutout_check(mock_or_data: Mock | Observation, sizes: Sequence[int] = (4
     """:func:`~jaxcab.fit.fit_cab` of ``mock_or_data`` at each default cutout size of
     ``sizes`` (at least two distinct, each >= ``min_size``), same realisations (``seed``),
     same ``init``; returns a :class:`CutoutCheck`. Each size compiles its own fit (other
-    shapes). ``log``: a progress line per size (None: silent)."""
+    shapes). ``log``: a progress line per size (None: silent). The same as
+    :func:`~jaxcab.fit.robustness.cab_robustness_check` with cutout-size variants only."""
     sizes = tuple(int(s) for s in sizes)
     if len(set(sizes)) < 2 or len(set(sizes)) != len(sizes):
         raise ValueError(f"give at least two distinct cutout sizes, got {sizes}")
-    results = []
-    for k, size in enumerate(sizes):
-        data_k = with_cutout_size(mock_or_data, size, min_size)
-        res = fit_cab(data_k, n_realizations, init, seed, sigma_s=sigma_s, c=c,
-                      **fit_cab_options)
-        results.append(res)
-        if log is not None:
-            log(f"cutout check {k + 1}/{len(sizes)}: {size} px, converged "
-                f"{res.n_converged}/{res.converged.size}, {res.compile_s + res.run_s:.0f} s")
-    f = np.stack([r.log_flux_ratios for r in results])
-    sig = np.stack([_sigma(r, sigma_s, c) for r in results])
-    n = len(sizes)
-    shift = np.zeros((n, n, 6))
-    for a, b in itertools.combinations(range(n), 2):
-        shift[a, b] = shift[b, a] = np.abs(f[a] - f[b]) / np.sqrt(sig[a] ** 2 + sig[b] ** 2)
-    return CutoutCheck(sizes, tuple(results), f, sig, shift, float(np.nanmax(shift)))
+    check = cab_robustness_check(
+        mock_or_data, {f"{size} px": {"cutout_size": size} for size in sizes}, n_realizations,
+        init, seed, min_size=min_size, sigma_s=sigma_s, c=c, log=log, **fit_cab_options)
+    return CutoutCheck(sizes, check.results, check.log_flux_ratios, check.sigma, check.shift,
+                       check.max_shift)

@@ -317,8 +317,7 @@ def fit_macromodel(
     light, elliptical Sérsics solved linearly with the other amplitudes (see
     :func:`lens_light_components`; default ``"auto"``: modelled on a mock made with it, its
     true shapes as the initial guess for every ``init``). ``n_max``: the shapelet order of
-    the source (the paper's 5; :func:`~jaxcab.fit.source_order.select_n_max` compares orders
-    by BIC). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
+    the source (the paper's 5). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
     """
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
@@ -514,7 +513,8 @@ def fit_cab(
     critical curve of the lens the CAB starts from (the truth's smooth lens, or the
     macromodel of a :class:`FitResult`; :mod:`jaxcab.fit.far_side`). ``excluded_pixels`` of
     the result counts them. ``n_max``: the source's shapelet order, None for the start's (the
-    macromodel fit's, else the paper's 5). Other keywords go to
+    macromodel fit's, else the paper's 5; a higher order is one of the variants of
+    :func:`~jaxcab.fit.robustness.cab_robustness_check`). Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise`.
     """
     if sample not in (False, True, "laplace"):

@@ -1,0 +1,132 @@
+"""The CAB robustness check over whole campaigns: one base store, one store per variant of the
+analysis (the same mocks refitted, e.g. ``multipoles_farside_24px``), combined mock by mock.
+
+:func:`combine` gives each base record a CAB covariance that includes the variants' shifts
+(:func:`jaxcab.fit.robustness.robust_covariance`); :func:`write_robustness_report` writes,
+into ``out``:
+
+- ``shifts.csv``: per mock and variant, the largest shift of the prediction from the base in
+  combined sigma (``|F_v - F_0| / sqrt(sigma_v² + sigma_0²)``) and in F, and the largest
+  |delta F| vs the truth of the base, the variant, and the base with the robust covariance;
+- ``false_positives.csv`` / ``true_positives.csv``: the tables of
+  :mod:`jaxcab.campaign.report` for the base and for the robust covariance, side by side;
+- ``report.md``: the tables.
+
+Mocks are matched by their task id without the fit hash (group and mock spec), so the stores
+must come from specs with the same groups and mocks; a mock missing from a variant store is
+reported as such and keeps the base covariance plus the shifts of the variants that have it.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+
+from jaxcab.campaign.report import (
+    SIGMA_MEAS,
+    _md_table,
+    _write_csv,
+    false_positive_table,
+    prediction_table,
+    true_positive_table,
+)
+from jaxcab.campaign.store import Store
+from jaxcab.fit.robustness import robust_covariance
+
+
+def mock_key(record: dict) -> str:
+    """The task id without its fit hash: ``group-mockname``."""
+    return record["id"].rsplit("-", 1)[0]
+
+
+def _cab(record: dict) -> dict | None:
+    fit = record["fits"].get("cab")
+    if fit is None or fit["cov"] is None or not fit["converged"]:
+        return None
+    return fit
+
+
+def combine(base: list[dict], variants: dict[str, list[dict]]) -> tuple[list[dict], list[dict]]:
+    """``(robust records, shift rows)``: copies of the ``base`` records whose CAB fit has the
+    robust covariance (``sigma_kind`` gets ``+variants``), and one row per (mock, variant)
+    (see the module docstring). Base records without a usable CAB fit are left out of both."""
+    by_variant = {name: {mock_key(r): r for r in recs} for name, recs in variants.items()}
+    robust, rows = [], []
+    for r in base:
+        fit0 = _cab(r)
+        if fit0 is None:
+            continue
+        f0 = np.asarray(fit0["F_pred"], float)
+        cov0 = np.asarray(fit0["cov"], float)
+        s0 = np.sqrt(np.diag(cov0))
+        true = np.asarray(r["F_true"], float)
+        found = []
+        for name, recs in by_variant.items():
+            rv = recs.get(mock_key(r))
+            fit_v = None if rv is None else _cab(rv)
+            row = {"mock": mock_key(r), "configuration": r["configuration"], "variant": name,
+                   "max_shift_sigma": np.nan, "max_shift_F": np.nan,
+                   "base_max_abs_delta": float(np.max(np.abs(f0 - true) / np.sqrt(
+                       s0**2 + SIGMA_MEAS**2))), "variant_max_abs_delta": np.nan}
+            if fit_v is not None:
+                fv = np.asarray(fit_v["F_pred"], float)
+                sv = np.sqrt(np.diag(np.asarray(fit_v["cov"], float)))
+                found.append(fv)
+                row.update(max_shift_sigma=float(np.max(np.abs(fv - f0) / np.hypot(s0, sv))),
+                           max_shift_F=float(np.max(np.abs(fv - f0))),
+                           variant_max_abs_delta=float(np.max(np.abs(fv - true) / np.sqrt(
+                               sv**2 + SIGMA_MEAS**2))))
+            rows.append(row)
+        cov = robust_covariance(f0, cov0, np.asarray(found)) if found else cov0
+        out = copy.deepcopy(r)
+        out["fits"]["cab"].update(cov=cov.tolist(), sigma=np.sqrt(np.diag(cov)).tolist(),
+                                  sigma_kind=f"{fit0['sigma_kind']}+variants")
+        robust.append(out)
+        for row in rows[-len(by_variant):]:
+            row["robust_max_abs_delta"] = float(np.max(np.abs(f0 - true) / np.sqrt(
+                np.diag(cov) + SIGMA_MEAS**2)))
+    return robust, rows
+
+
+def _labelled(table: list[dict], label: str) -> list[dict]:
+    return [{"covariance": label, **row} for row in table]
+
+
+def write_robustness_report(base_dir: str | Path, variant_dirs: list[str | Path],
+                            out: str | Path) -> Path:
+    """Combine the CAB fits of the store ``base_dir`` with those of ``variant_dirs`` and write
+    the report (see the module docstring) into ``out``; returns the path of ``report.md``.
+    ``ValueError`` if the base store has no finished CAB fit."""
+    base = [r for r in Store(base_dir).results() if r["fits"].get("cab") is not None]
+    if not base:
+        raise ValueError(f"{base_dir}: no finished CAB fit to check")
+    variants = {Path(d).name: Store(d).results() for d in variant_dirs}
+    robust, rows = combine(base, variants)
+    base_rows = prediction_table([r for r in base if _cab(r) is not None])
+    robust_rows = prediction_table(robust)
+    fp = (_labelled(false_positive_table(base_rows), "base")
+          + _labelled(false_positive_table(robust_rows), "base + variant shifts"))
+    tp = (_labelled(true_positive_table(base_rows), "base")
+          + _labelled(true_positive_table(robust_rows), "base + variant shifts"))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_csv(out / "shifts.csv", rows)
+    _write_csv(out / "false_positives.csv", fp)
+    _write_csv(out / "true_positives.csv", tp)
+    n_done = {name: len(recs) for name, recs in variants.items()}
+    md = [f"# CAB robustness check of `{Path(base_dir).name}`\n",
+          f"Made by `jaxcab campaign robustness {base_dir} "
+          + " ".join(str(d) for d in variant_dirs) + "`.\n",
+          f"Base: {len(base)} mocks with a CAB fit. Variants (finished tasks): "
+          + ", ".join(f"`{k}` {v}" for k, v in n_done.items()) + ".\n",
+          "Robust covariance: the base covariance plus d d^T for each variant's shift "
+          "d = F_variant - F_base (`jaxcab.fit.robust_covariance`). |delta F| columns: the "
+          f"largest over the six ratios, sigma² + {SIGMA_MEAS}² in the denominator.\n",
+          "## Shifts\n", _md_table(rows, {"max_shift_sigma": ".2f", "max_shift_F": ".3f"}),
+          "## False positives vs the smooth truth\n", _md_table(fp)]
+    if tp:
+        md += ["## True positives (see `jaxcab campaign report`)\n", _md_table(tp)]
+    (out / "report.md").write_text("\n".join(md))
+    return out / "report.md"
