@@ -186,3 +186,23 @@ def test_campaign_worker_applies_the_cab_source_order_and_cutout_size(mock):
     assert rec["n_max"] == 4 and rec["cutout_sides"] == [[12, 12]] * 4
     assert rec["n_pixels"] == 4 * 144 and len(rec["per_realization"]) == 2
     assert [max(c.ny, c.nx) for c in mock.cutouts] == [16] * 4  # the mock is untouched
+
+
+def test_source_order_bic_counts_parameters_and_pixels(mock):
+    from jaxcab.fit import source_order_bic
+
+    with pytest.raises(ValueError, match="two distinct"):
+        source_order_bic(mock, (5, 5))
+    with pytest.raises(ValueError, match="two distinct"):
+        source_order_bic(mock, (5, -1))
+    lines = []
+    b = source_order_bic(mock, (2, 4), max_steps=300, log=lines.append)
+    assert b.orders == (2, 4) and len(lines) == 2 and b.n_pixels == 4 * 16 * 16
+    assert b.n_params[1] - b.n_params[0] == 15 - 6  # (n + 1)(n + 2) / 2 shapelet amplitudes
+    np.testing.assert_allclose(b.bic, b.chi2 + b.n_params * np.log(b.n_pixels))
+    assert b.best == b.orders[int(np.argmin(b.bic))] and b.converged.all()
+    # chi² of the fitted data set: twice the fit's loss, less its (tiny) prior term
+    for r, c2 in zip(b.results, b.chi2, strict=True):
+        loss = float(np.min(r.losses))
+        assert 0.0 <= 2 * loss - c2 < 1e-2 * c2, (loss, c2)
+    assert 0.8 < b.chi2[0] / b.n_pixels < 1.2  # a fit to the noise level

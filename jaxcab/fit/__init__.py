@@ -8,7 +8,8 @@ noise realisations, and the result objects (paper §3.2).
   :class:`CABResult`;
 - ``cutout_check``: :func:`cab_cutout_check`, the CAB prediction at several cutout sizes;
 - ``robustness``: :func:`cab_robustness_check`, the CAB prediction under variants of the
-  analysis (cutout size, source model) and a covariance that includes their shifts.
+  analysis (cutout size, source model) and a covariance that includes their shifts;
+- ``source_order``: :func:`source_order_bic`, the source's shapelet order by BIC.
 """
 
 from jaxcab.fit.cutout_check import CutoutCheck, cab_cutout_check, with_cutout_size
@@ -24,6 +25,7 @@ from jaxcab.fit.models import (
 from jaxcab.fit.optimise import Optimisation, fd_hessian, loss_function, make_starts, minimise
 from jaxcab.fit.results import CABResult, FitResult, cab_init, fit_cab, fit_macromodel
 from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check, robust_covariance
+from jaxcab.fit.source_order import SourceOrderBIC, source_order_bic
 from jaxcab.fit.transforms import (
     Ellipticity,
     Identity,
@@ -41,9 +43,10 @@ from jaxcab.fit.transforms import (
 __all__ = [
     "CABModel", "CABResult", "CutoutCheck", "Ellipticity", "FitResult", "Identity", "Interval",
     "MacroModel", "Optimisation", "ParameterSpace", "Positive", "RobustnessCheck", "SignedLog",
+    "SourceOrderBIC",
     "Transform", "amplitude_angle", "cab_cutout_check", "cab_init", "cab_magnifications",
     "cab_model_from_lens", "cab_robustness_check", "components", "ellipticity_from_q_phi",
     "far_side_mask", "fd_hessian", "fit_cab", "fit_macromodel", "loss_function",
     "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity", "robust_covariance",
-    "source_params", "with_cutout_size",
+    "source_order_bic", "source_params", "with_cutout_size",
 ]
