@@ -78,6 +78,11 @@ def _add_fit(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--macro-init", choices=("truth", "generic"), default="truth",
                    help=_MACRO_INIT_HELP)
+    p.add_argument("--n-max", type=int, default=5,
+                   help="the source's shapelet order (default 5, the paper's)")
+    p.add_argument("--exclude", choices=("none", "far_side"), default="none",
+                   help="CAB: leave out the cutout pixels beyond a critical curve of the "
+                        "starting lens (far_side; not in the paper; default none)")
     p.add_argument("--cab-init", default="macro",
                    help="CAB start: 'macro' (DIR/fit_macro.npz if there, else a new EPL + "
                         "shear fit), 'truth', or a fit_macro*.npz file")
@@ -163,7 +168,8 @@ def _fit(args) -> int:
         print("NOTE: the macromodel starts (or started) at the TRUE lens (--macro-init truth)")
     kw = dict(seed=args.seed, macro_init=macro_init, n_realizations=args.n_realizations,
               sample=args.sample, nuts=nuts, n_starts=args.n_starts, max_steps=args.max_steps,
-              cab_init=cab_init, macro_sigma=args.sigma, cab_sigma=args.sigma)
+              cab_init=cab_init, macro_sigma=args.sigma, cab_sigma=args.sigma,
+              n_max=args.n_max, cab_exclude=None if args.exclude == "none" else args.exclude)
     print(f"fitting {args.mock} by {args.method} ...")
     result, view, info = run_fit(mock, args.method, **kw)
     info["mock_file"] = str(args.mock)

@@ -63,6 +63,7 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
             cab_init: FitResult | str | None = None, n_realizations: int = 30,
             sample: bool = True, nuts: dict | None = None, n_starts: int = 4,
             max_steps: int = 300, macro_sigma: str = "nuts", cab_sigma: str = "nuts",
+            n_max: int = 5, cab_exclude: str | None = None,
             log: Callable[[str], None] = print):
     """Fit ``mock`` by ``method`` (one of :data:`METHODS`); returns ``(result, view, info)``.
 
@@ -76,7 +77,9 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
     paper's MCMC: the 50% half-width of the posterior draws) or ``"laplace"``
     (:func:`laplace_sigma`: the Fisher matrix at the best fit, no sampling). ``cab_sigma``:
     with ``sample``, CAB's Sigma_MCMC from ``"nuts"`` (the paper's) or ``"laplace"``
-    (``fit_cab(sample="laplace")``).
+    (``fit_cab(sample="laplace")``). ``n_max``: the source's shapelet order (both methods;
+    a CAB fitted first from ``macro_init`` uses it too). ``cab_exclude``: ``fit_cab``'s
+    ``exclude`` (None or ``"far_side"``).
     """
     from jaxcab.plots.fit import fit_view
 
@@ -88,14 +91,17 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if macro_init not in ("truth", None):
         raise ValueError(f"macro_init must be 'truth' or None, got {macro_init!r}")
+    if cab_exclude not in (None, "far_side"):
+        raise ValueError(f"cab_exclude must be None or 'far_side', got {cab_exclude!r}")
     info = {"method": method, "seed": int(seed), "sample": bool(sample),
-            "macro_init": "truth" if macro_init == "truth" else "generic"}
+            "macro_init": "truth" if macro_init == "truth" else "generic", "n_max": int(n_max)}
     t0 = time.perf_counter()
     if method.startswith("macro"):
         model = "epl_shear_multipoles" if method == "macro_multipoles" else "epl_shear"
         nuts_macro = sample and macro_sigma == "nuts"
         result = fit_macromodel(mock, model, seed=seed, init=macro_init, n_starts=n_starts,
-                                max_steps=max_steps, sample=nuts_macro, sample_options=nuts)
+                                max_steps=max_steps, sample=nuts_macro, sample_options=nuts,
+                                n_max=n_max)
         if sample and not nuts_macro:
             try:
                 result = laplace_sigma(mock, result)
@@ -109,13 +115,15 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
         if cab_init is None:
             log("      CAB init: fitting EPL + shear first (no sampling)")
             cab_init = fit_macromodel(mock, "epl_shear", seed=seed, init=macro_init,
-                                      n_starts=n_starts, max_steps=max_steps)
+                                      n_starts=n_starts, max_steps=max_steps, n_max=n_max)
         info["cab_init"] = cab_init if isinstance(cab_init, str) else "macro"
+        info["cab_exclude"] = cab_exclude or "none"
         info["cab_sigma"] = cab_sigma if sample else "none"
         if isinstance(cab_init, str) and cab_init != "truth":
             raise ValueError(f"cab_init must be a FitResult, 'truth' or None, got {cab_init!r}")
         images = np.asarray(mock.noise_realizations(n_realizations, jax.random.PRNGKey(seed)))
-        kw = dict(init=cab_init, seed=seed, images=images, max_steps=max_steps)
+        kw = dict(init=cab_init, seed=seed, images=images, max_steps=max_steps, n_max=n_max,
+                  exclude=cab_exclude)
         try:
             cab_sample = "laplace" if sample and cab_sigma == "laplace" else sample
             result = fit_cab(mock, n_realizations, sample=cab_sample, sample_options=nuts, **kw)

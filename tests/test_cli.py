@@ -32,9 +32,17 @@ def test_parser_rejects_bad_arguments(capsys):
     assert build_parser().parse_args([*fit, "--sigma", "laplace"]).sigma == "laplace"
     with pytest.raises(SystemExit):
         build_parser().parse_args([*fit, "--sigma", "mcmc"])
+    a = build_parser().parse_args(fit)
+    assert (a.n_max, a.exclude) == (5, "none")
+    a = build_parser().parse_args([*fit, "--n-max", "8", "--exclude", "far_side"])
+    assert (a.n_max, a.exclude) == (8, "far_side")
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([*fit, "--exclude", "all"])
     from jaxcab.report import run_fit
     with pytest.raises(ValueError, match="cab_sigma must be"):
         run_fit(None, "cab", cab_sigma="mcmc")
+    with pytest.raises(ValueError, match="cab_exclude must be"):
+        run_fit(None, "cab", cab_exclude="all")
 
 
 def test_errors_are_reported_not_raised(tmp_path, capsys):
@@ -55,7 +63,7 @@ def fitted(tmp_path_factory):
     fast = ["--n-starts", "1", "--max-steps", "5"]
     assert main(["fit", str(mock_file), "--method", "macro", *fast, "-o", str(out)]) == 0
     assert main(["fit", str(mock_file), "--method", "cab", "--n-realizations", "2", *fast,
-                 "-o", str(out)]) == 0
+                 "--n-max", "4", "--exclude", "far_side", "-o", str(out)]) == 0
     return mock_file, out
 
 
@@ -70,6 +78,8 @@ def test_simulate_fit_report(fitted, capsys):
     assert isinstance(macro, FitResult) and isinstance(cab, CABResult)
     assert minfo["macro_init"] == "truth" and cinfo["cab_init"] == "macro"
     assert cab.per_realization.shape == (2, 6) and macro.sigma is None
+    assert cab.model.n_max == 4 and macro.model.n_max == 5 and cinfo["n_max"] == 4
+    assert cinfo["cab_exclude"] == "far_side" and minfo["n_max"] == 5
     # the CAB start is the stored macromodel: its CAB quantities at the fitted images
     np.testing.assert_allclose(cab.init["ps_x"], macro.params["ps_x"])
     assert cview.method == "CAB" and mview.method == "EPL + shear"
