@@ -98,6 +98,8 @@ def test_robustness_report_from_two_stores(tmp_path):
     path = write_robustness_report(dirs[0], dirs[1:], tmp_path / "rob")
     text = path.read_text()
     assert "base + variant shifts" in text and (tmp_path / "rob" / "shifts.csv").is_file()
+    # the shift 0.2 / hypot(0.04, 0.04) = 3.5 combined sigma flags both mocks
+    assert "more than 3 combined sigma (the check's flag): 2:" in text
     fp = (tmp_path / "rob" / "false_positives.csv").read_text().splitlines()
     assert len(fp) == 3  # header, base, robust
     base_row, robust_row = (dict(zip(fp[0].split(","), r.split(","), strict=True))

@@ -10,7 +10,8 @@ into ``out``:
   |delta F| vs the truth of the base, the variant, and the base with the robust covariance;
 - ``false_positives.csv`` / ``true_positives.csv``: the tables of
   :mod:`jaxcab.campaign.report` for the base and for the robust covariance, side by side;
-- ``report.md``: the tables.
+- ``report.md``: the tables, and the mocks where a variant moved the prediction by more than
+  :data:`SHIFT_FLAG` combined sigma.
 
 Mocks are matched by their task id without the fit hash (group and mock spec), so the stores
 must come from specs with the same groups and mocks; a mock missing from a variant store is
@@ -34,6 +35,9 @@ from jaxcab.campaign.report import (
 )
 from jaxcab.campaign.store import Store
 from jaxcab.fit.robustness import robust_covariance
+
+#: a variant shift beyond this many combined sigma flags the mock in the report
+SHIFT_FLAG = 3.0
 
 
 def mock_key(record: dict) -> str:
@@ -116,6 +120,7 @@ def write_robustness_report(base_dir: str | Path, variant_dirs: list[str | Path]
     _write_csv(out / "false_positives.csv", fp)
     _write_csv(out / "true_positives.csv", tp)
     n_done = {name: len(recs) for name, recs in variants.items()}
+    moved = sorted({row["mock"] for row in rows if row["max_shift_sigma"] > SHIFT_FLAG})
     md = [f"# CAB robustness check of `{Path(base_dir).name}`\n",
           f"Made by `jaxcab campaign robustness {base_dir} "
           + " ".join(str(d) for d in variant_dirs) + "`.\n",
@@ -124,6 +129,9 @@ def write_robustness_report(base_dir: str | Path, variant_dirs: list[str | Path]
           "Robust covariance: the base covariance plus d d^T for each variant's shift "
           "d = F_variant - F_base (`jaxcab.fit.robust_covariance`). |delta F| columns: the "
           f"largest over the six ratios, sigma² + {SIGMA_MEAS}² in the denominator.\n",
+          f"Mocks where a variant moves the prediction by more than {SHIFT_FLAG:g} combined "
+          f"sigma (the check's flag): {len(moved)}" + (": " + ", ".join(moved) if moved else "")
+          + ".\n",
           "## Shifts\n", _md_table(rows, {"max_shift_sigma": ".2f", "max_shift_F": ".3f"}),
           "## False positives vs the smooth truth\n", _md_table(fp)]
     if tp:
