@@ -126,6 +126,14 @@ def test_source_order_is_validated_and_reaches_the_fit(mock):
         fit_cab(mock, images=np.asarray(mock.model)[None], n_max=-2, max_steps=1)
     with pytest.raises(ValueError, match="n_max"):
         jaxcab.fit_macromodel(mock, n_max=True, init="truth", n_starts=1, max_steps=1)
+    macro = jaxcab.fit_macromodel(mock, init="truth", n_starts=1, max_steps=2, polish=False,
+                                  n_max=3)
+    assert macro.model.n_max == 3
+    # a CAB started from it keeps its order unless told otherwise
+    cab = fit_cab(mock, images=np.asarray(mock.model)[None], init=macro, max_steps=2)
+    assert cab.model.n_max == 3
+    assert fit_cab(mock, images=np.asarray(mock.model)[None], init=macro, max_steps=2,
+                   n_max=4).model.n_max == 4
 
 
 @pytest.mark.parametrize(("line", "match"), [
