@@ -57,40 +57,38 @@ def combine(base: list[dict], variants: dict[str, list[dict]]) -> tuple[list[dic
     robust covariance (``sigma_kind`` gets ``+variants``), and one row per (mock, variant)
     (see the module docstring). Base records without a usable CAB fit are left out of both."""
     by_variant = {name: {mock_key(r): r for r in recs} for name, recs in variants.items()}
+
+    def max_delta(f, var, true):  # the largest |delta F| over the six ratios
+        return float(np.max(np.abs(f - true) / np.sqrt(var + SIGMA_MEAS**2)))
+
     robust, rows = [], []
     for r in base:
         fit0 = _cab(r)
         if fit0 is None:
             continue
-        f0 = np.asarray(fit0["F_pred"], float)
-        cov0 = np.asarray(fit0["cov"], float)
-        s0 = np.sqrt(np.diag(cov0))
-        true = np.asarray(r["F_true"], float)
-        found = []
-        for name, recs in by_variant.items():
-            rv = recs.get(mock_key(r))
-            fit_v = None if rv is None else _cab(rv)
-            row = {"mock": mock_key(r), "configuration": r["configuration"], "variant": name,
+        key, true = mock_key(r), np.asarray(r["F_true"], float)
+        f0, cov0 = np.asarray(fit0["F_pred"], float), np.asarray(fit0["cov"], float)
+        fits = {name: _cab(recs[key]) if key in recs else None
+                for name, recs in by_variant.items()}
+        fv = {name: np.asarray(f["F_pred"], float) for name, f in fits.items() if f is not None}
+        cov = robust_covariance(f0, cov0, np.stack(list(fv.values()))) if fv else cov0
+        for name, fit_v in fits.items():
+            row = {"mock": key, "configuration": r["configuration"], "variant": name,
                    "max_shift_sigma": np.nan, "max_shift_F": np.nan,
-                   "base_max_abs_delta": float(np.max(np.abs(f0 - true) / np.sqrt(
-                       s0**2 + SIGMA_MEAS**2))), "variant_max_abs_delta": np.nan}
+                   "base_max_abs_delta": max_delta(f0, np.diag(cov0), true),
+                   "variant_max_abs_delta": np.nan,
+                   "robust_max_abs_delta": max_delta(f0, np.diag(cov), true)}
             if fit_v is not None:
-                fv = np.asarray(fit_v["F_pred"], float)
-                sv = np.sqrt(np.diag(np.asarray(fit_v["cov"], float)))
-                found.append(fv)
-                row.update(max_shift_sigma=float(np.max(np.abs(fv - f0) / np.hypot(s0, sv))),
-                           max_shift_F=float(np.max(np.abs(fv - f0))),
-                           variant_max_abs_delta=float(np.max(np.abs(fv - true) / np.sqrt(
-                               sv**2 + SIGMA_MEAS**2))))
+                var_v = np.diag(np.asarray(fit_v["cov"], float))
+                d = np.abs(fv[name] - f0)
+                row.update(max_shift_sigma=float(np.max(d / np.sqrt(np.diag(cov0) + var_v))),
+                           max_shift_F=float(np.max(d)),
+                           variant_max_abs_delta=max_delta(fv[name], var_v, true))
             rows.append(row)
-        cov = robust_covariance(f0, cov0, np.asarray(found)) if found else cov0
         out = copy.deepcopy(r)
         out["fits"]["cab"].update(cov=cov.tolist(), sigma=np.sqrt(np.diag(cov)).tolist(),
                                   sigma_kind=f"{fit0['sigma_kind']}+variants")
         robust.append(out)
-        for row in rows[-len(by_variant):]:
-            row["robust_max_abs_delta"] = float(np.max(np.abs(f0 - true) / np.sqrt(
-                np.diag(cov) + SIGMA_MEAS**2)))
     return robust, rows
 
 
