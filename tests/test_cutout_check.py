@@ -55,6 +55,7 @@ def test_cab_cutout_check_runs_each_size(mock):
     check = cab_cutout_check(mock, sizes=(16, 12), n_realizations=3, max_steps=300,
                              log=lines.append)
     assert check.sizes == (16, 12) and len(check.results) == 2 and len(lines) == 2
+    assert check.labels == ("16 px", "12 px") and check.covariance.shape == (6, 6)
     assert check.log_flux_ratios.shape == (2, 6) and check.shift.shape == (2, 2, 6)
     assert all(r.n_converged >= 2 for r in check.results)
     assert np.all(np.isfinite(check.sigma)) and np.all(check.sigma >= 0.03)  # >= sigma_s

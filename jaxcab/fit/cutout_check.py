@@ -24,11 +24,8 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-import numpy as np
-
 from jaxcab._checks import is_int
-from jaxcab.fit.results import CABResult
-from jaxcab.fit.robustness import cab_robustness_check
+from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check
 from jaxcab.fit.sample import DEFAULT_SIGMA_S
 from jaxcab.imaging.cutouts import make_cutouts
 from jaxcab.mocks import Mock
@@ -58,22 +55,13 @@ def with_cutout_size(mock_or_data: Mock | Observation, size: int,
 
 
 @dataclasses.dataclass(frozen=True)
-class CutoutCheck:
-    """CAB predictions of one data set at several cutout sizes.
+class CutoutCheck(RobustnessCheck):
+    """A :class:`~jaxcab.fit.robustness.RobustnessCheck` whose variants are cutout sizes:
+    ``sizes`` (n,) the default cutout sides (pixels), the first the base of ``covariance``;
+    ``sigma`` from each result's covariance (NUTS) or, without sampling,
+    :meth:`~jaxcab.fit.CABResult.empirical_covariance`."""
 
-    ``sizes`` (n,) default cutout sides (pixels); ``results`` one :class:`CABResult` each;
-    ``log_flux_ratios`` (n, 6); ``sigma`` (n, 6): from each result's covariance (NUTS) or,
-    without sampling, :meth:`CABResult.empirical_covariance`; ``shift`` (n, n, 6):
-    ``|F_a - F_b| / sqrt(sigma_a² + sigma_b²)``; ``max_shift`` its maximum (a heuristic: the
-    fits share the data, so the shifts are not independent Gaussians).
-    """
-
-    sizes: tuple[int, ...]
-    results: tuple[CABResult, ...]
-    log_flux_ratios: np.ndarray
-    sigma: np.ndarray
-    shift: np.ndarray
-    max_shift: float
+    sizes: tuple[int, ...] = ()
 
 
 def cab_cutout_check(mock_or_data: Mock | Observation, sizes: Sequence[int] = (40, 30),
@@ -91,5 +79,5 @@ def cab_cutout_check(mock_or_data: Mock | Observation, sizes: Sequence[int] = (4
     check = cab_robustness_check(
         mock_or_data, {f"{size} px": {"cutout_size": size} for size in sizes}, n_realizations,
         init, seed, min_size=min_size, sigma_s=sigma_s, c=c, log=log, **fit_cab_options)
-    return CutoutCheck(sizes, check.results, check.log_flux_ratios, check.sigma, check.shift,
-                       check.max_shift)
+    return CutoutCheck(**{f.name: getattr(check, f.name)
+                          for f in dataclasses.fields(RobustnessCheck)}, sizes=sizes)
