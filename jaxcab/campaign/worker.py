@@ -31,7 +31,7 @@ import traceback as _tb
 
 import numpy as np
 
-from jaxcab.campaign.spec import Task
+from jaxcab.campaign.spec import FIT_DEFAULTS, Task
 
 
 def _fisher_cov(mock, fit) -> tuple[list | None, str]:
@@ -79,14 +79,16 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     sigma_s = float(fit["sigma_s"])
     c = float(np.sqrt(fit["pcc"])) * sigma_s
     t0 = time.perf_counter()
-    size = fit.get("cab_cutout_size", 0)
+    # tasks of stores made before the late options lack them: their defaults
+    fit = {**FIT_DEFAULTS, **fit}
+    size = fit["cab_cutout_size"]
     if size:
         mock = with_cutout_size(mock, size)
     r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
                 max_steps=fit["max_steps"], sample=fit["sample"],
                 sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c,
-                exclude=None if fit.get("cab_exclude", "none") == "none" else fit["cab_exclude"],
-                n_max=fit.get("cab_n_max", 5))
+                exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
+                n_max=fit["cab_n_max"])
     ok = np.asarray(r.converged)
     if fit["sample"]:
         prefix = "" if fit["sample"] == "laplace" else "nuts_"
