@@ -88,10 +88,30 @@ ETA = _eta_matrix()
 opposite sign, 0 otherwise (and on the diagonal)."""
 
 
+def _incidence() -> np.ndarray:
+    b = np.zeros((6, 4))
+    for a, (i, j) in enumerate(PAIRS):
+        b[a, i], b[a, j] = 1.0, -1.0
+    return b
+
+
+INCIDENCE = _incidence()
+"""B (6, 4): F = B M for log-magnifications M, rows in :data:`PAIRS` order."""
+
+
 def systematic_covariance_matrix(sigma_s: float, c: float) -> np.ndarray:
     """Sigma_sys of Appendix C: sigma_s² on the diagonal, ± c² between flux ratios with one
     common label (sign from :data:`ETA`), 0 between disjoint pairs."""
     return sigma_s**2 * np.eye(6) + c**2 * ETA
+
+
+def consistent_systematic_covariance(sigma_s: float) -> np.ndarray:
+    """(sigma_s² / 2) B B^T: the rank-3 covariance of magnification-consistent errors (iid
+    errors of variance sigma_s² / 2 on each ln|mu_i|). Equal to
+    ``systematic_covariance_matrix(sigma_s, sigma_s / sqrt(2))``, i.e. PCC = 1/2."""
+    if not (np.isfinite(sigma_s) and sigma_s >= 0):
+        raise ValueError(f"sigma_s must be finite and >= 0, got {sigma_s!r}")
+    return 0.5 * sigma_s**2 * INCIDENCE @ INCIDENCE.T
 
 
 def systematic_covariance(errors: Float[ArrayLike, "n_mock 6"]) -> tuple[float, float]:
@@ -101,14 +121,17 @@ def systematic_covariance(errors: Float[ArrayLike, "n_mock 6"]) -> tuple[float, 
         sigma_s² = sum_p sum_ij S_ij² / (6 N),   c² = sum_p S^T eta S / (24 N).
 
     c is returned as sqrt(c²) with the sign of c² (c² < 0 would mean anticorrelation against
-    the model's expectation); the PCC is c² / sigma_s² = sign(c) c² / sigma_s².
+    the model's expectation). Convention: jaxcab's PCC is c² / sigma_s², the off-diagonal of
+    :func:`systematic_covariance_matrix` over its diagonal.
 
-    Note: errors consistent with four log-magnifications, S = F_true - F_hat with both from
-    magnifications (S_ij = d_i - d_j), give c² / sigma_s² = 1/2 exactly, mock by mock
-    (ETA = B B^T - 2 I for the pair-image incidence matrix B, and (B^T B)² = 4 B^T B): only
-    a 6-D estimate F_hat that is not of that form (e.g. a geometric median of scattered
-    realisations) moves the PCC off 0.5. The paper's Table sys_uncert reports 0.21-0.25.
-    """
+    Errors consistent with four log-magnifications, S = B d (:data:`INCIDENCE`), give
+    c² / sigma_s² = 1/2 exactly, mock by mock (ETA = B B^T - 2 I and (B^T B)² = 4 B^T B). The
+    CAB estimator keeps that form: each realisation's F lies in the 3-D column space of B, and
+    so does their geometric median (a limit of convex combinations). A PCC off 1/2 therefore
+    needs errors that are not magnification-consistent. The paper's Table sys_uncert reports
+    0.21-0.25, which this estimator cannot give on such errors (a normalisation over 12 pairs,
+    or the square of the correlation, would give 0.25).
+        """
     s = np.asarray(errors, dtype=float)
     if s.ndim != 2 or s.shape[1] != 6 or s.shape[0] == 0:
         raise ValueError(f"errors must have shape (n_mock >= 1, 6), got {s.shape}")

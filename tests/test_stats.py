@@ -108,3 +108,28 @@ def test_normalized_errors_and_flags():
     assert flags[5.0].sum() == 1 and flags[3.0].sum() == 2
     with pytest.raises(ValueError):
         stats.normalized_errors(pred, cov[:5, :5], true)
+
+
+def test_consistent_systematic_covariance_is_the_rank_three_form(rng):
+    cov = stats.consistent_systematic_covariance(0.03)
+    np.testing.assert_allclose(cov, stats.systematic_covariance_matrix(0.03, 0.03 / np.sqrt(2)),
+                               atol=1e-16)
+    assert np.linalg.matrix_rank(cov) == 3
+    draws = rng.multivariate_normal(np.zeros(6), cov, size=20000)
+    sigma_s, c = stats.systematic_covariance(draws)
+    assert c**2 / sigma_s**2 == pytest.approx(0.5, rel=1e-9)
+    assert sigma_s == pytest.approx(0.03, rel=0.03)
+    with pytest.raises(ValueError):
+        stats.consistent_systematic_covariance(-1.0)
+
+
+def test_geometric_median_keeps_errors_magnification_consistent(rng):
+    # realisations F = B M scattered in log-magnification: their geometric median is B m for
+    # some m, so the paper's PCC estimator gives exactly 1/2 on F_true - median
+    b = stats.INCIDENCE
+    m = rng.normal(0.0, 0.05, (30, 4))
+    med = stats.geometric_median(m @ b.T)
+    m_fit, *_ = np.linalg.lstsq(b, med, rcond=None)
+    np.testing.assert_allclose(b @ m_fit, med, atol=1e-12)
+    sigma_s, c = stats.systematic_covariance((b @ rng.normal(size=4) - med)[None])
+    assert c**2 / sigma_s**2 == pytest.approx(0.5, rel=1e-9)
