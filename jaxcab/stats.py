@@ -131,7 +131,7 @@ def systematic_covariance(errors: Float[ArrayLike, "n_mock 6"]) -> tuple[float, 
     needs errors that are not magnification-consistent. The paper's Table sys_uncert reports
     0.21-0.25, which this estimator cannot give on such errors (a normalisation over 12 pairs,
     or the square of the correlation, would give 0.25).
-        """
+    """
     s = np.asarray(errors, dtype=float)
     if s.ndim != 2 or s.shape[1] != 6 or s.shape[0] == 0:
         raise ValueError(f"errors must have shape (n_mock >= 1, 6), got {s.shape}")
