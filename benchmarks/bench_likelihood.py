@@ -52,12 +52,12 @@ from jaxcab.imaging.cutouts import make_cutouts
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
 from jaxcab.imaging.psf import GaussianPSF
-from jaxcab.imaging.simulate import simulate_image
+from jaxcab.lensing import cab_from_lens
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
 from jaxcab.likelihood import CutoutData, PerCutout, log_likelihood, make_data, make_problem
-from jaxcab.mass.curved_arc import CurvedArcSIE
+from jaxcab.likelihood.simulate import simulate_image
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.shear import Shear
 from jaxcab.solve import solve_lens_equation
@@ -88,7 +88,7 @@ def setup():
     psf, noise = GaussianPSF(SIGMA_PSF), NoiseModel()
     cutouts = make_cutouts(frame, im.x, im.y, size=SIZE)
     assert all(c.ny == SIZE for c in cutouts), cutouts
-    cab = CurvedArcSIE.from_lens(lens, im.x, im.y)  # fields of shape (4,)
+    cab = cab_from_lens(lens, im.x, im.y)  # fields of shape (4,)
     return lens, src_true, ps_true, frame, psf, noise, cutouts, cab, im
 
 

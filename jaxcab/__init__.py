@@ -1,75 +1,84 @@
 """jaxcab: JAX-native, differentiable strong-lens modelling of quads with Curved Arc Basis models.
 
-Importing jaxcab switches JAX to float64. The public API is re-exported here.
+Importing jaxcab switches JAX to float64 (:func:`jaxcab._runtime.enable_float64`) and imports
+nothing else: each name below, and each sub-package (``jaxcab.fit``, ``jaxcab.io``, ...), is
+imported when first used, so that ``import jaxcab`` and ``jaxcab --help`` are quick and the
+optional parts (NUTS, campaigns, COOLEST, figures) load only when asked for.
 """
 
-import jax
+from __future__ import annotations
 
-jax.config.update("jax_enable_x64", True)
+import importlib
 
-from jaxcab import stats  # noqa: E402
-from jaxcab.fit.fisher import Forecast, fisher_forecast  # noqa: E402
-from jaxcab.fit.results import CABResult, FitResult, fit_cab, fit_macromodel  # noqa: E402
-from jaxcab.imaging.cutouts import Cutout, make_cutouts  # noqa: E402
-from jaxcab.imaging.grid import PixelGrid  # noqa: E402
-from jaxcab.imaging.noise import NoiseModel, add_noise, resample_residuals  # noqa: E402
-from jaxcab.imaging.pixel_psf import PixelPSF  # noqa: E402
-from jaxcab.imaging.psf import GaussianPSF  # noqa: E402
-from jaxcab.imaging.simulate import SimulatedImage, simulate_image  # noqa: E402
-from jaxcab.lensing import (  # noqa: E402
-    CurvedArcQuantities,
-    convergence,
-    curved_arc_quantities,
-    finite_source_magnification,
-    hessian,
-    jacobian,
-    magnification,
-    ray_shoot,
-    shear,
-)
-from jaxcab.light.base import CompositeLight, LightProfile  # noqa: E402
-from jaxcab.light.point_source import PointSources  # noqa: E402
-from jaxcab.light.sersic import Sersic  # noqa: E402
-from jaxcab.light.shapelets import Shapelets  # noqa: E402
-from jaxcab.likelihood import (  # noqa: E402
-    CutoutProblem,
-    LikelihoodResult,
-    PerCutout,
-    log_likelihood,
-    make_data,
-    make_problem,
-    per_cutout,
-)
-from jaxcab.mass.base import CompositeLens, LensProfile, StackedLens, stack  # noqa: E402
-from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS  # noqa: E402
-from jaxcab.mass.epl import EPL  # noqa: E402
-from jaxcab.mass.multipoles import EllipticalMultipole  # noqa: E402
-from jaxcab.mass.nfw import NFW  # noqa: E402
-from jaxcab.mass.shear import Shear  # noqa: E402
-from jaxcab.mass.sheet import ConvergenceSheet  # noqa: E402
-from jaxcab.mass.sie import SIE  # noqa: E402
-from jaxcab.mass.sis import SIS  # noqa: E402
-from jaxcab.solve import (  # noqa: E402
-    Curves,
-    Images,
-    caustics,
-    critical_curves,
-    point_in_caustic,
-    solve_lens_equation,
-)
+from jaxcab._runtime import enable_float64
+
+enable_float64()
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "CABResult", "CutoutProblem", "Forecast", "fisher_forecast", "FitResult", "LikelihoodResult",
-    "PerCutout", "PixelPSF",
-    "SimulatedImage", "fit_cab", "fit_macromodel", "log_likelihood", "make_data", "make_problem",
-    "per_cutout", "simulate_image", "stats",
-    "EPL", "NFW", "SIE", "SIS", "CompositeLens", "CompositeLight", "ConvergenceSheet",
-    "CurvedArcQuantities", "CurvedArcSIE", "CurvedArcSIS", "Curves", "Cutout",
-    "EllipticalMultipole", "GaussianPSF", "Images", "LensProfile", "LightProfile", "NoiseModel",
-    "PixelGrid", "PointSources", "Sersic", "Shapelets", "Shear", "StackedLens", "add_noise",
-    "caustics", "convergence", "critical_curves", "curved_arc_quantities",
-    "finite_source_magnification", "hessian", "jacobian", "magnification", "make_cutouts",
-    "point_in_caustic", "ray_shoot", "resample_residuals", "shear", "solve_lens_equation", "stack",
-]
+# name -> the module it is imported from when first used (the public door of each layer)
+_EXPORTS: dict[str, str] = {
+    # mass profiles
+    **dict.fromkeys(("CompositeLens", "LensProfile", "StackedLens", "stack"), "jaxcab.mass.base"),
+    **dict.fromkeys(("CurvedArcSIE", "CurvedArcSIS"), "jaxcab.mass.curved_arc"),
+    "EPL": "jaxcab.mass.epl",
+    "EllipticalMultipole": "jaxcab.mass.multipoles",
+    "NFW": "jaxcab.mass.nfw",
+    "Shear": "jaxcab.mass.shear",
+    "ConvergenceSheet": "jaxcab.mass.sheet",
+    "SIE": "jaxcab.mass.sie",
+    "SIS": "jaxcab.mass.sis",
+    # quantities of any lens; the lens equation
+    **dict.fromkeys(("CurvedArcQuantities", "cab_from_lens", "convergence",
+                     "curved_arc_quantities", "finite_source_magnification", "hessian",
+                     "jacobian", "magnification", "ray_shoot", "shear"), "jaxcab.lensing"),
+    **dict.fromkeys(("Curves", "Images", "caustics", "critical_curves", "point_in_caustic",
+                     "solve_lens_equation"), "jaxcab.solve"),
+    # the instrument
+    **dict.fromkeys(("Cutout", "make_cutouts"), "jaxcab.imaging.cutouts"),
+    "PixelGrid": "jaxcab.imaging.grid",
+    **dict.fromkeys(("NoiseModel", "add_noise", "resample_residuals"), "jaxcab.imaging.noise"),
+    "PixelPSF": "jaxcab.imaging.pixel_psf",
+    "GaussianPSF": "jaxcab.imaging.psf",
+    # light profiles
+    **dict.fromkeys(("CompositeLight", "LightProfile"), "jaxcab.light.base"),
+    "PointSources": "jaxcab.light.point_source",
+    "Sersic": "jaxcab.light.sersic",
+    "Shapelets": "jaxcab.light.shapelets",
+    # the forward model and the likelihood
+    **dict.fromkeys(("SimulatedImage", "simulate_image"), "jaxcab.likelihood.simulate"),
+    **dict.fromkeys(("CutoutProblem", "LikelihoodResult", "PerCutout", "log_likelihood",
+                     "make_data", "make_problem", "per_cutout"), "jaxcab.likelihood"),
+    # what the fits consume
+    **dict.fromkeys(("Mock", "make_mock"), "jaxcab.mocks"),
+    **dict.fromkeys(("Observation", "make_observation"), "jaxcab.observation"),
+    # the fits and their results
+    **dict.fromkeys(("CABResult", "FitResult", "fit_cab", "fit_macromodel"), "jaxcab.fit"),
+    **dict.fromkeys(("Forecast", "fisher_forecast"), "jaxcab.fit.fisher"),
+    **dict.fromkeys(("Posterior", "sample_posterior"), "jaxcab.fit.sample"),
+    # process settings
+    "enable_compilation_cache": "jaxcab._runtime",
+}
+
+# sub-packages and modules reachable as attributes after a bare ``import jaxcab``
+_SUBMODULES = frozenset((
+    "campaign", "cli", "cosmology", "demo", "fit", "imaging", "io", "lensing", "light",
+    "likelihood", "mass", "mocks", "observation", "plots", "report", "solve", "stats",
+))
+
+__all__ = sorted((*_EXPORTS, "stats"))
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f"{__name__}.{name}")
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS, *_SUBMODULES})

@@ -6,15 +6,27 @@
     jaxcab fit mock.npz --method cab|macro|macro_multipoles [--n-realizations N] [--sample
                [--sigma nuts|laplace]] -o DIR
     jaxcab report DIR [DIR ...]                               table + figures of fitted folders
+
+Arguments and paths are checked before jax and the fit stack are imported, so a typo is
+reported at once. demo, fit and simulate keep compiled programs on disk
+(``$JAXCAB_CACHE_DIR``, default ~/.cache/jaxcab/xla; ``JAXCAB_NO_COMPILE_CACHE=1``: off).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import sys
 from pathlib import Path
+
+from jaxcab._runtime import enable_compilation_cache
+
+# The choices the parser offers, written here so that parsing imports nothing heavy;
+# tests/test_cli.py checks that they are the library's (mocks.make.CASES,
+# mocks.configuration.CONFIGURATIONS, report.METHODS).
+CASES = ("baseline", "multipoles", "multipoles_physical", "subhalo")
+CONFIGURATIONS = ("cross", "cusp", "fold")
+METHODS = ("macro", "macro_multipoles", "cab")
 
 _MACRO_INIT_HELP = ("how the macromodel starts: 'truth' (the mock's true lens; the default "
                     "until the data-only global search lands) or 'generic' (from the data)")
@@ -39,9 +51,6 @@ def _add_demo(sub) -> None:
 
 
 def _add_simulate(sub) -> None:
-    from jaxcab.mocks.configuration import CONFIGURATIONS
-    from jaxcab.mocks.make import CASES
-
     p = sub.add_parser("simulate", help="simulate one mock quad and save it (.npz)")
     p.add_argument("--case", default="baseline", choices=CASES)
     p.add_argument("--configuration", default=None, choices=CONFIGURATIONS,
@@ -59,8 +68,6 @@ def _add_simulate(sub) -> None:
 
 
 def _add_fit(sub) -> None:
-    from jaxcab.report import METHODS
-
     p = sub.add_parser("fit", help="fit a mock file; writes DIR/mock.npz and fit_<method>.npz")
     p.add_argument("mock", help="a mock file of 'jaxcab simulate'")
     p.add_argument("--method", required=True, choices=METHODS)
@@ -149,8 +156,6 @@ def _fit(args) -> int:
     from jaxcab.mocks import Mock
     from jaxcab.report import run_fit, save_fit
 
-    if args.n_realizations < 1:
-        raise ValueError(f"--n-realizations must be >= 1, got {args.n_realizations}")
     mock = Mock.load(args.mock)
     folder = Path(args.output)
     folder.mkdir(parents=True, exist_ok=True)
@@ -178,30 +183,34 @@ def _fit(args) -> int:
     return 0
 
 
-def enable_compilation_cache() -> Path | None:
-    """Keep XLA's compiled programs on disk (``$JAXCAB_CACHE_DIR``, default
-    ``~/.cache/jaxcab/xla``) so that a fit of the same shapes (the next demo case, a rerun)
-    skips most of its compile time; ``JAXCAB_NO_COMPILE_CACHE=1`` turns it off."""
-    if os.environ.get("JAXCAB_NO_COMPILE_CACHE") == "1":
-        return None
-    import jax
-
-    path = Path(os.environ.get("JAXCAB_CACHE_DIR", Path.home() / ".cache" / "jaxcab" / "xla"))
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return None
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    return path
+def check_args(args) -> None:
+    """``ValueError`` for numbers out of range and input paths that are not there: checked
+    before anything heavy is imported."""
+    if args.command == "fit":
+        if args.n_realizations < 1:
+            raise ValueError(f"--n-realizations must be >= 1, got {args.n_realizations}")
+        for name in ("n_starts", "max_steps", "num_samples"):
+            if getattr(args, name) < 1:
+                flag = "--" + name.replace("_", "-")
+                raise ValueError(f"{flag} must be >= 1, got {getattr(args, name)}")
+        if not Path(args.mock).is_file():
+            raise ValueError(f"no mock file at {args.mock}")
+        if args.method == "cab" and args.cab_init not in ("macro", "truth") \
+                and not Path(args.cab_init).is_file():
+            raise ValueError(f"--cab-init: no fit file at {args.cab_init} (or 'macro', 'truth')")
+    elif args.command == "report":
+        for folder in map(Path, args.folders):
+            if not (folder / "mock.npz").is_file():
+                raise ValueError(f"{folder} is not a result folder (no mock.npz)")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command in ("demo", "fit", "simulate"):
-        enable_compilation_cache()
     try:
+        check_args(args)
+        if args.command in ("demo", "fit", "simulate"):
+            enable_compilation_cache()
         if args.command == "demo":
             from jaxcab.demo import run_demo
 

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab.mass.base import LensProfile, _broadcast, _hessian_by_autodiff
+from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
 
 Coord = Float[ArrayLike, "*shape"]
 Field = Float[Array, "*shape"]
@@ -159,6 +160,35 @@ def curved_arc_quantities(
     pts = jnp.stack([x.ravel(), y.ravel()], axis=-1)
     out = _cab_points(lens, pts, c)
     return CurvedArcQuantities(*(out[:, i].reshape(shape) for i in range(5)))
+
+
+def cab_from_lens(
+    lens: LensProfile,
+    x0: Coord,
+    y0: Coord,
+    *,
+    profile: type[CurvedArcSIE] | type[CurvedArcSIS] = CurvedArcSIE,
+    center_x: float = 0.0,
+    center_y: float = 0.0,
+) -> CurvedArcSIE | CurvedArcSIS:
+    """The CAB model ``profile`` (:class:`~jaxcab.mass.curved_arc.CurvedArcSIE`, the default,
+    or :class:`~jaxcab.mass.curved_arc.CurvedArcSIS`) with the CAB quantities of ``lens`` at
+    theta0 = (x0, y0) (arcsec) and alpha0 = alpha_lens(theta0): it maps theta0 to the lens's
+    source position and has the lens's Jacobian and s_tan there, and for the SIE its
+    dtan_lambda_tan too (the SIS has none). ``center_x/y`` orient e_rad as in
+    :func:`curved_arc_quantities`. ``x0``, ``y0`` of shape (n,) give a model with fields of
+    shape (n,) (sum it with :class:`~jaxcab.mass.base.StackedLens`).
+    """
+    if profile is not CurvedArcSIE and profile is not CurvedArcSIS:
+        raise TypeError(f"cab_from_lens: profile must be CurvedArcSIE or CurvedArcSIS, "
+                        f"got {profile!r}")
+    c = curved_arc_quantities(lens, x0, y0, center_x=center_x, center_y=center_y)
+    ax, ay = lens.deflection(x0, y0)
+    if profile is CurvedArcSIS:
+        return CurvedArcSIS(x0, y0, c.lambda_rad, c.lambda_tan, c.s_tan, c.phi_tan, ax, ay)
+    return CurvedArcSIE(
+        x0, y0, c.lambda_rad, c.lambda_tan, c.s_tan, c.phi_tan, c.dtan_lambda_tan, ax, ay
+    )
 
 
 def finite_source_magnification(

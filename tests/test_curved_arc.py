@@ -11,6 +11,7 @@ from lenstronomy.LensModel.Profiles.curved_arc_tan_diff import CurvedArcTanDiff
 from lenstronomy.Util.param_util import ellipticity2phi_q, phi_q2_ellipticity
 
 from jaxcab import lensing
+from jaxcab.lensing import cab_from_lens
 from jaxcab.mass.base import StackedLens, stack
 from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
 from jaxcab.mass.shear import Shear
@@ -277,7 +278,7 @@ def test_quantities_gradients_vs_finite_differences():
 
 
 def _round_trip(lens, x0, y0):
-    model = CurvedArcSIE.from_lens(lens, x0, y0)
+    model = cab_from_lens(lens, x0, y0)
     c_lens = np.array(lensing.curved_arc_quantities(lens, x0, y0))
     c_model = np.array(lensing.curved_arc_quantities(model, x0, y0))
     np.testing.assert_allclose(c_model, c_lens, rtol=1e-8, atol=1e-8)
@@ -300,10 +301,12 @@ def _round_trip(lens, x0, y0):
         # (an isothermal lens can even match to third order: ratio 8)
         assert errs[0] / errs[1] > 3.5 or errs[0] < 1e-12
     # and the curved-arc SIS from the same lens shares everything but dtan_lambda_tan
-    sis = CurvedArcSIS.from_lens(lens, x0, y0)
+    sis = cab_from_lens(lens, x0, y0, profile=CurvedArcSIS)
     c_sis = np.array(lensing.curved_arc_quantities(sis, x0, y0))
     np.testing.assert_allclose(c_sis[:4], c_lens[:4], rtol=1e-8, atol=1e-8)
     assert abs(c_sis[4]) < 1e-10
+    with pytest.raises(TypeError, match="profile must be CurvedArcSIE or CurvedArcSIS"):
+        cab_from_lens(lens, x0, y0, profile=SIE)
 
 
 @pytest.mark.parametrize("point", POINTS[:3])
@@ -341,11 +344,11 @@ def test_jit_equals_eager_and_vmap_over_stack(rng):
     np.testing.assert_allclose(
         stacked.deflection(x, y), np.sum([m.deflection(x, y) for m in models], axis=0), atol=1e-12
     )
-    # from_lens with arrays of theta0 builds the same batched model
+    # cab_from_lens with arrays of theta0 builds the same batched model
     lens = _lens()
     xs, ys = np.array(POINTS[:4]).T
-    batched = CurvedArcSIE.from_lens(lens, xs, ys)
-    looped = stack([CurvedArcSIE.from_lens(lens, a, b) for a, b in POINTS[:4]])
+    batched = cab_from_lens(lens, xs, ys)
+    looped = stack([cab_from_lens(lens, a, b) for a, b in POINTS[:4]])
     np.testing.assert_allclose(
         StackedLens(batched).deflection(x, y), looped.deflection(x, y), atol=1e-12
     )

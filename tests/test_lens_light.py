@@ -19,7 +19,6 @@ from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
 from jaxcab.imaging.pixel_psf import PixelPSF
 from jaxcab.imaging.psf_kernels import hst_like_kernel
-from jaxcab.imaging.simulate import simulate_image
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.likelihood import (
@@ -29,6 +28,7 @@ from jaxcab.likelihood import (
     make_problem,
     render_cutouts,
 )
+from jaxcab.likelihood.simulate import simulate_image
 from jaxcab.mass.sie import SIE
 from jaxcab.mocks import make_mock
 from jaxcab.stats import geometric_median

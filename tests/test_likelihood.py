@@ -40,7 +40,7 @@ from jaxcab.imaging.cutouts import Cutout, cutout_mask, make_cutouts, stack_cuto
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, add_noise
 from jaxcab.imaging.psf import GaussianPSF
-from jaxcab.imaging.simulate import simulate_image
+from jaxcab.lensing import cab_from_lens
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
@@ -57,6 +57,7 @@ from jaxcab.likelihood import (
     solve_weighted,
     with_amplitudes,
 )
+from jaxcab.likelihood.simulate import simulate_image
 from jaxcab.mass.curved_arc import CurvedArcSIE
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.shear import Shear
@@ -244,7 +245,7 @@ def test_cab_cutouts_match_lenstronomy(truth, images, s):
     """Four CurvedArcSIE (+ shift), one per cutout, one shared source: each cutout equals a
     lenstronomy ImageModel with that cutout's CURVED_ARC_TAN_DIFF + SHIFT lens."""
     source, ps, cutouts = truth
-    cab = CurvedArcSIE.from_lens(LENS, images.x, images.y)
+    cab = cab_from_lens(LENS, images.x, images.y)
     problem = make_problem(FRAME, cutouts, PSF_, s)
     check_inside(cutouts, problem.margin)
     arc, total = arc_and_total(problem, PerCutout(cab), source, ps)
@@ -261,7 +262,7 @@ def test_cab_cutouts_match_lenstronomy(truth, images, s):
         assert err_arc < 1e-6, err_arc
         assert err_tot < 1e-3, err_tot
     # per_cutout stacks lenses; PerCutout[k] is lens k
-    two = per_cutout([CurvedArcSIE.from_lens(LENS, images.x[k], images.y[k]) for k in (0, 1)])
+    two = per_cutout([cab_from_lens(LENS, images.x[k], images.y[k]) for k in (0, 1)])
     assert two.n == 2 and float(two[1].x0) == float(images.x[1])
     np.testing.assert_allclose(two[0].lambda_tan, cab.lambda_tan[0], rtol=1e-12)
 
@@ -397,7 +398,7 @@ def test_image_position_term_matches_lenstronomy(truth, rng):
     np.testing.assert_allclose(-0.5 * chi_img, ref_img, rtol=1e-10)
     # the true images map to one source: ~0; per-cutout CAB lenses from the lens: ~0 too
     assert image_position_chi2(LENS, ps, ImagePositions())[0] < 1e-6
-    cab = PerCutout(CurvedArcSIE.from_lens(LENS, ps.x, ps.y))
+    cab = PerCutout(cab_from_lens(LENS, ps.x, ps.y))
     assert image_position_chi2(cab, ps, ImagePositions())[0] < 1e-6
     # a CAB model with a wrong shift alpha0 in cutout 2 moves beta_2
     bad = eqx.tree_at(lambda c: c.lens.alpha0_x, cab, cab.lens.alpha0_x.at[2].add(0.01))
@@ -485,7 +486,7 @@ def test_gradients_match_finite_differences_cab(truth, mock, images, rng):
     source, ps, _ = truth
     problem, sim = mock
     moved = PointSources(ps.x + 0.003, ps.y - 0.002, ps.amp)
-    lens = PerCutout(CurvedArcSIE.from_lens(LENS, images.x, images.y))
+    lens = PerCutout(cab_from_lens(LENS, images.x, images.y))
     f, p0, unravel = _value_fn(
         problem, (lens, fit_source(source), moved), positions=ImagePositions(), marginalize=True
     )
@@ -578,7 +579,7 @@ def test_bad_input(truth, mock, images):
     with pytest.raises(ValueError, match="overlap"):
         make_problem(FRAME, [Cutout(10, 10, 20), Cutout(25, 25, 20)], PSF_)
     with pytest.raises(ValueError, match="PerCutout holds"):
-        cab = CurvedArcSIE.from_lens(LENS, images.x[:3], images.y[:3])
+        cab = cab_from_lens(LENS, images.x[:3], images.y[:3])
         log_likelihood(
             problem, make_data(problem, sim.data[0], NOISE), PerCutout(cab), fit_source(source), ps
         )

@@ -25,11 +25,11 @@ from jaxcab.imaging.cutouts import Cutout, stack_cutouts
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
 from jaxcab.imaging.psf import GaussianPSF
-from jaxcab.imaging.simulate import render_arc, simulate_image
 from jaxcab.io.lenstronomy import lens_to_lenstronomy, light_to_lenstronomy
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
+from jaxcab.likelihood.simulate import render_arc, simulate_image
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.shear import Shear
 

@@ -9,10 +9,29 @@ reports (paper Figs. summary_FR_prediction and slope_vs_pred_error, Table sys_un
 - ``cli``: ``jaxcab campaign run | status | report``.
 """
 
-from jaxcab.campaign.runner import RunSummary, run_campaign
-from jaxcab.campaign.spec import FIT_DEFAULTS, METHODS, CampaignSpec, Task, load_spec, parse_spec
-from jaxcab.campaign.store import Store
-from jaxcab.campaign.worker import run_task
+from __future__ import annotations
 
-__all__ = ["FIT_DEFAULTS", "METHODS", "CampaignSpec", "RunSummary", "Store", "Task",
-           "load_spec", "parse_spec", "run_campaign", "run_task"]
+import importlib
+
+# name -> module, imported when first used (dask and the fit stack load only then)
+_EXPORTS: dict[str, str] = {
+    **dict.fromkeys(("RunSummary", "run_campaign"), "jaxcab.campaign.runner"),
+    **dict.fromkeys(("FIT_DEFAULTS", "METHODS", "CampaignSpec", "Task", "load_spec",
+                     "parse_spec"), "jaxcab.campaign.spec"),
+    "Store": "jaxcab.campaign.store",
+    "run_task": "jaxcab.campaign.worker",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})

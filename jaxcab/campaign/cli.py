@@ -46,7 +46,17 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _require(path: str, kind: str) -> Path:
+    """``path`` as a Path; ``ValueError`` if it is not an existing ``kind`` ("file" or
+    "folder"), raised before the campaign modules (dask, the fits) are imported."""
+    p = Path(path)
+    if not (p.is_file() if kind == "file" else p.is_dir()):
+        raise ValueError(f"no campaign {'spec file' if kind == 'file' else 'folder'} at {p}")
+    return p
+
+
 def cmd_run(args) -> int:
+    _require(args.spec, "file")
     from jaxcab.campaign.runner import default_threads, run_campaign
     from jaxcab.campaign.spec import load_spec
 
@@ -76,6 +86,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_status(args) -> int:
+    _require(args.dir, "folder")
     from jaxcab.campaign.store import Store
 
     store = Store(args.dir)
@@ -93,6 +104,8 @@ def cmd_status(args) -> int:
 
 
 def cmd_robustness(args) -> int:
+    for folder in (args.base, *args.variants):
+        _require(folder, "folder")
     from jaxcab.campaign.robustness import write_robustness_report
 
     out = args.out or str(Path(args.base) / "robustness")
@@ -102,6 +115,7 @@ def cmd_robustness(args) -> int:
 
 
 def cmd_report(args) -> int:
+    _require(args.dir, "folder")
     from jaxcab.campaign.report import write_report
 
     path = write_report(args.dir, args.out)

@@ -31,6 +31,7 @@ import traceback as _tb
 
 import numpy as np
 
+from jaxcab._runtime import enable_compilation_cache
 from jaxcab.campaign.spec import FIT_DEFAULTS, Task
 
 
@@ -130,9 +131,6 @@ def run_task(task: dict) -> dict:
     """Run one task (a :meth:`Task.to_dict` dict); see the module docstring for the record.
     The methods run in the order of :data:`~jaxcab.campaign.spec.METHODS` (macromodels first,
     so that CAB can start from one of them)."""
-    import jaxcab  # noqa: F401  (float64)
-    from jaxcab.cli import enable_compilation_cache
-
     enable_compilation_cache()  # the workers share compiled fits of the same shapes
 
     t_start = time.perf_counter()

@@ -9,6 +9,8 @@
 - ``linear``: Jacobi-scaled, ridge-regularised Cholesky weighted least squares.
 - ``positions``: the image-position term (images map back to one source position).
 - ``imaging``: :func:`log_likelihood`, the entry point, -> :class:`LikelihoodResult`.
+- ``simulate``: the full-frame forward model of mocks: ``simulate_image`` ->
+  ``SimulatedImage``, ``render_arc`` (the lensed source alone).
 
 Typical use (CAB set-up)::
 

@@ -282,7 +282,7 @@ def _array_leaves(tree) -> list:
 class PerCutout(eqx.Module):
     """One lens per cutout: ``lens`` is a lens whose array fields all have a leading axis of
     length ``n_cut`` (cutout ``k`` uses the slice ``k``); build it with :func:`per_cutout`
-    or from a model with batched fields (e.g. ``CurvedArcSIE.from_lens(lens, x_img, y_img)``).
+    or from a model with batched fields (e.g. ``cab_from_lens(lens, x_img, y_img)``).
     The likelihood vmaps the ray shooting over that axis together with the stacked cutouts.
     """
 

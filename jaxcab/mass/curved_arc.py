@@ -22,6 +22,8 @@ Mapping to lenstronomy 1.14.2 (``CURVED_ARC_SIS_MST`` / ``CURVED_ARC_TAN_DIFF``)
     points away from theta_c), center_x, center_y = x0, y0,
     dtan_dtan = sgn(s_tan) dtan_lambda_tan / lambda_tan.
 
+:func:`jaxcab.lensing.cab_from_lens` builds either model from the quantities of a lens.
+
 Signs allowed: lambda_rad, lambda_tan and s_tan any non-zero finite value (lambda_tan < 0 for
 saddle images, both < 0 for maxima, as lenstronomy's stretches; s_tan of either sign).
 """
@@ -34,7 +36,6 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab._checks import as_float, check_range, is_concrete
-from jaxcab.lensing import curved_arc_quantities
 from jaxcab.mass.base import LensProfile, _broadcast
 from jaxcab.mass.sie import _rotate, _unrotate, sie_deflection_rotated
 
@@ -138,20 +139,6 @@ class CurvedArcSIS(LensProfile):
     def potential(self, x: Coord, y: Coord) -> Field:
         return _assemble_potential(self, x, y, self._alpha_sis)
 
-    @classmethod
-    def from_lens(
-        cls, lens: LensProfile, x0, y0, *, center_x: float = 0.0, center_y: float = 0.0
-    ) -> CurvedArcSIS:
-        """CAB model with the CAB quantities of ``lens`` at (x0, y0) (``dtan_lambda_tan`` is
-        dropped) and alpha0 = alpha_lens(theta0), so that it maps theta0 to the lens's source
-        position and has the lens's Jacobian there. ``center_x/y`` orient e_rad as in
-        :func:`~jaxcab.lensing.curved_arc_quantities`. Arrays x0, y0 of shape (n,) give a model
-        with batched fields: wrap it in :class:`~jaxcab.mass.base.StackedLens` to sum them.
-        """
-        c = curved_arc_quantities(lens, x0, y0, center_x=center_x, center_y=center_y)
-        ax, ay = lens.deflection(x0, y0)
-        return cls(x0, y0, c.lambda_rad, c.lambda_tan, c.s_tan, c.phi_tan, ax, ay)
-
 
 class CurvedArcSIE(LensProfile):
     """CAB SIE + MST model (paper Eqs. CAB_SIE+MST, CAB_SIE+MST_params) with a shift alpha0.
@@ -219,19 +206,3 @@ class CurvedArcSIE(LensProfile):
 
     def potential(self, x: Coord, y: Coord) -> Field:
         return _assemble_potential(self, x, y, self._alpha_sie)
-
-    @classmethod
-    def from_lens(
-        cls, lens: LensProfile, x0, y0, *, center_x: float = 0.0, center_y: float = 0.0
-    ) -> CurvedArcSIE:
-        """CAB model with the CAB quantities of ``lens`` at (x0, y0) and
-        alpha0 = alpha_lens(theta0), so that theta0 maps to the lens's source position and the
-        Jacobian, s_tan and dtan_lambda_tan at theta0 are the lens's. ``center_x/y`` orient
-        e_rad (see :func:`~jaxcab.lensing.curved_arc_quantities`). Arrays x0, y0 of shape (n,)
-        give a model with batched fields: wrap it in :class:`~jaxcab.mass.base.StackedLens`.
-        """
-        c = curved_arc_quantities(lens, x0, y0, center_x=center_x, center_y=center_y)
-        ax, ay = lens.deflection(x0, y0)
-        return cls(
-            x0, y0, c.lambda_rad, c.lambda_tan, c.s_tan, c.phi_tan, c.dtan_lambda_tan, ax, ay
-        )

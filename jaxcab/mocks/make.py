@@ -38,10 +38,10 @@ from jaxcab.imaging.noise import NoiseModel
 from jaxcab.imaging.pixel_psf import PixelPSF
 from jaxcab.imaging.psf import GaussianPSF
 from jaxcab.imaging.psf_kernels import hst_like_psf
-from jaxcab.imaging.simulate import render_arc, simulate_image
 from jaxcab.lensing import curved_arc_quantities, finite_source_magnification, magnification
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
+from jaxcab.likelihood.simulate import render_arc, simulate_image
 from jaxcab.mocks.configuration import CONFIGURATIONS, sample_source_in_caustic
 from jaxcab.mocks.information import (
     ArcCutout,

@@ -15,12 +15,12 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxcab._npz import read_npz_json
 from jaxcab.imaging.cutouts import Cutout
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, add_noise
 from jaxcab.imaging.pixel_psf import PixelPSF
 from jaxcab.imaging.psf import GaussianPSF
-from jaxcab.io.npz import read_npz_json
 from jaxcab.lensing import CurvedArcQuantities
 from jaxcab.mocks.lens_sampling import MockLensParams
 from jaxcab.mocks.sources import RealGalaxyParams, SersicSourceParams

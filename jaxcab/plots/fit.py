@@ -18,6 +18,7 @@ from jaxcab.imaging.noise import variance
 from jaxcab.lensing import CurvedArcQuantities, curved_arc_quantities, magnification
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.problem import make_data, problem_for
+from jaxcab.plots.lens import draw_cab_arcs
 
 #: the :class:`FitView` array fields, in storage order
 VIEW_ARRAYS = ("data", "model", "residual", "mask", "extents", "log_mu_fit", "log_mu_true",
@@ -172,8 +173,6 @@ def plot_fit(view: FitView, *, title: str = "", residual_range: float = 4.0):
     images (white; the true arcs in cyan underneath), and log10 |mu| of the true smooth lens
     with the true arcs (cyan; radial eigenvector dashed). Returns the matplotlib figure."""
     import matplotlib.pyplot as plt
-
-    from jaxcab.plots.lens import draw_cab_arcs
 
     n_cut = view.data.shape[0]
     fig, axes = plt.subplots(5, n_cut, figsize=(2.7 * n_cut + 0.8, 13.0), squeeze=False)
