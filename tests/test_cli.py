@@ -99,8 +99,54 @@ def test_simulate_fit_report(fitted, capsys):
     assert "another mock" in capsys.readouterr().err
 
 
-def test_compilation_cache_can_be_turned_off(monkeypatch):
-    from jaxcab.cli import enable_compilation_cache
+def test_compilation_cache(monkeypatch, tmp_path):
+    import jax
+
+    from jaxcab._runtime import enable_compilation_cache
 
     monkeypatch.setenv("JAXCAB_NO_COMPILE_CACHE", "1")
     assert enable_compilation_cache() is None
+    monkeypatch.delenv("JAXCAB_NO_COMPILE_CACHE")
+    monkeypatch.setenv("JAXCAB_CACHE_DIR", str(tmp_path / "xla"))
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        assert enable_compilation_cache(min_compile_time_s=2.0) == tmp_path / "xla"
+        assert (tmp_path / "xla").is_dir()
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
+        assert jax.config.jax_persistent_cache_min_compile_time_secs == 2.0
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+    with pytest.raises(ValueError, match="min_compile_time_s"):
+        enable_compilation_cache(tmp_path, min_compile_time_s=-1.0)
+    with pytest.raises(TypeError, match="min_compile_time_s"):
+        enable_compilation_cache(tmp_path, min_compile_time_s="1")
+
+
+def test_choices_are_the_library_vocabulary():
+    from jaxcab import cli, report
+    from jaxcab.mocks.configuration import CONFIGURATIONS
+    from jaxcab.mocks.make import CASES
+
+    assert cli.CASES == CASES and cli.CONFIGURATIONS == CONFIGURATIONS
+    assert cli.METHODS == report.METHODS
+
+
+def test_paths_and_numbers_are_checked_first(tmp_path, capsys):
+    mock = tmp_path / "m.npz"
+    mock.write_bytes(b"")
+    cases = [
+        (["fit", str(mock), "--method", "macro", "--n-realizations", "0", "-o", "r"],
+         "--n-realizations must be >= 1"),
+        (["fit", str(mock), "--method", "macro", "--max-steps", "0", "-o", "r"],
+         "--max-steps must be >= 1"),
+        (["fit", str(mock), "--method", "cab", "--cab-init", str(tmp_path / "no.npz"), "-o",
+          "r"], "--cab-init: no fit file"),
+        (["report", str(tmp_path), str(tmp_path / "nonexistent_dir")], "not a result folder"),
+        (["campaign", "run", str(tmp_path / "none.toml")], "no campaign spec file"),
+        (["campaign", "status", str(tmp_path / "none")], "no campaign folder"),
+        (["campaign", "report", str(mock)], "no campaign folder"),
+        (["campaign", "robustness", str(tmp_path), str(tmp_path / "v")], "no campaign folder"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        assert message in capsys.readouterr().err, argv
