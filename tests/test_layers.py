@@ -274,8 +274,9 @@ def test_enable_float64_when_jax_is_imported(monkeypatch):
 def test_every_public_name_resolves():
     import jaxcab
     import jaxcab.campaign
+    import jaxcab.plots
 
-    for package in (jaxcab, jaxcab.campaign):
+    for package in (jaxcab, jaxcab.campaign, jaxcab.plots):
         unresolved = [n for n in package.__all__ if getattr(package, n, None) is None]
         assert not unresolved, f"{package.__name__}: {unresolved}"
     assert jaxcab.fit_cab is jaxcab.fit.fit_cab and jaxcab.EPL.__name__ == "EPL"
@@ -284,10 +285,15 @@ def test_every_public_name_resolves():
 def test_public_names_point_at_existing_modules():
     import jaxcab
     import jaxcab.campaign
+    import jaxcab.plots
 
-    for table in (jaxcab._EXPORTS, jaxcab.campaign._EXPORTS):
+    for table in (jaxcab._EXPORTS, jaxcab.campaign._EXPORTS, jaxcab.plots._EXPORTS):
         missing = sorted({m for m in table.values() if m not in MODULES})
         assert not missing, f"lazy exports name modules that do not exist: {missing}"
+    for package in (jaxcab.campaign, jaxcab.plots):  # string imports hide no upward edge
+        up = {m for m in package._EXPORTS.values()
+              if layer_of(m) != layer_of(package.__name__)}
+        assert not up, f"{package.__name__} lazily exports from other layers: {up}"
     assert set(jaxcab.__all__) <= set(dir(jaxcab))
     assert not {m for m in jaxcab._SUBMODULES if f"jaxcab.{m}" not in MODULES}
     with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):

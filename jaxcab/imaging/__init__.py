@@ -1,4 +1,6 @@
-"""The instrument and data layer: what turns surface-brightness functions into pixels.
+"""The instrument and data layer: what turns surface-brightness functions into pixels. It
+knows no lens or light profile (the full-frame forward model of mocks is
+:mod:`jaxcab.likelihood.simulate`).
 
 - ``grid``: :class:`PixelGrid` (x right, y up, ``image[row=y, column=x]``, frame centred on
   the lens), pixel <-> arcsec, windows, margin extension, supersampled sub-pixel centres.

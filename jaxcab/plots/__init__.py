@@ -1,9 +1,28 @@
-"""The figures users expect (matplotlib; imported on demand)."""
+"""The figures users expect (matplotlib, imported inside the functions that draw). Each name
+is imported when first used, so that ``from jaxcab.plots import plot_lens_overview`` does not
+load the fit stack that ``plot_fit`` needs."""
 
-from jaxcab.plots.corner import FluxRatioSet, plot_flux_ratio_corner
-from jaxcab.plots.fit import FitView, fit_view, plot_fit
-from jaxcab.plots.lens import draw_cab_arcs, plot_lens_overview
-from jaxcab.plots.mock import plot_mock
+from __future__ import annotations
 
-__all__ = ["FitView", "FluxRatioSet", "draw_cab_arcs", "fit_view", "plot_fit",
-           "plot_flux_ratio_corner", "plot_lens_overview", "plot_mock"]
+import importlib
+
+_EXPORTS: dict[str, str] = {
+    **dict.fromkeys(("FluxRatioSet", "plot_flux_ratio_corner"), "jaxcab.plots.corner"),
+    **dict.fromkeys(("FitView", "fit_view", "plot_fit"), "jaxcab.plots.fit"),
+    **dict.fromkeys(("draw_cab_arcs", "plot_lens_overview"), "jaxcab.plots.lens"),
+    "plot_mock": "jaxcab.plots.mock",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
