@@ -143,6 +143,7 @@ def test_paths_and_numbers_are_checked_first(tmp_path, capsys):
           "r"], "--cab-init: no fit file"),
         (["report", str(tmp_path), str(tmp_path / "nonexistent_dir")], "not a result folder"),
         (["campaign", "run", str(tmp_path / "none.toml")], "no campaign spec file"),
+        (["campaign", "run", str(mock), "--workers", "0"], "--workers must be >= 1"),
         (["campaign", "status", str(tmp_path / "none")], "no campaign folder"),
         (["campaign", "report", str(mock)], "no campaign folder"),
         (["campaign", "robustness", str(tmp_path), str(tmp_path / "v")], "no campaign folder"),

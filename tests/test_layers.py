@@ -243,8 +243,11 @@ def test_import_jaxcab_loads_no_heavy_package():
 
 
 def test_command_line_checks_arguments_before_heavy_imports(tmp_path):
-    code = ("import sys; from jaxcab.cli import main; "
-            f"rc = main(['report', {str(tmp_path / 'nonexistent_dir')!r}]); "
+    code = ("import contextlib, io, sys; from jaxcab.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try: main(['--help'])\n"
+            "    except SystemExit: pass\n"
+            f"rc = main(['report', {str(tmp_path / 'nonexistent_dir')!r}])\n"
             "print(rc, sorted({m.split('.')[0] for m in sys.modules} & "
             f"{{'jax', *{HEAVY!r}}}))")
     rc, loaded = _run(code).strip().split(" ", 1)

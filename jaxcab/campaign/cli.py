@@ -57,6 +57,10 @@ def _require(path: str, kind: str) -> Path:
 
 def cmd_run(args) -> int:
     _require(args.spec, "file")
+    for flag, value in (("--workers", args.workers), ("--threads-per-worker",
+                                                     args.threads_per_worker)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
     from jaxcab.campaign.runner import default_threads, run_campaign
     from jaxcab.campaign.spec import load_spec
 
