@@ -376,11 +376,13 @@ def stacked_coordinates(
 def cutout_pixel_centres(
     frame: PixelGrid, cutouts: Sequence[Cutout], *, pad_to: tuple[int, int] | None = None
 ) -> tuple[Float[Array, "n w"], Float[Array, "n h"]]:
-    """1-D pixel-centre coordinates of each padded cutout: ``x`` ``(n, w)``, ``y`` ``(n, h)``
-    (for separable point-source rendering, :func:`~jaxcab.imaging.psf.pixel_fractions`)."""
+    """1-D pixel-aligned centre coordinates (``u``, ``v`` of
+    :class:`~jaxcab.imaging.grid.PixelGrid`; sky ``x``, ``y`` on an aligned frame) of each
+    padded cutout: ``(n, w)`` and ``(n, h)`` (for separable point-source rendering,
+    :func:`~jaxcab.imaging.psf.pixel_fractions`; map the sources with ``frame.to_aligned``)."""
     h, w = padded_shape(cutouts, pad_to)
     grids = [frame.window(c.row0, c.col0, h, w) for c in cutouts]
-    return jnp.stack([g.x for g in grids]), jnp.stack([g.y for g in grids])
+    return jnp.stack([g.u for g in grids]), jnp.stack([g.v for g in grids])
 
 
 def paste_cutouts(

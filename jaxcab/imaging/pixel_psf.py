@@ -255,8 +255,10 @@ def point_source_basis_xy(
 def point_source_basis(
     psf: PixelPSF, grid: PixelGrid, x: Float[ArrayLike, " n"], y: Float[ArrayLike, " n"]
 ) -> Float[Array, "n ny nx"]:
-    """:func:`point_source_basis_xy` on ``grid``."""
-    return point_source_basis_xy(psf, grid.x, grid.y, grid.pixel_scale, x, y)
+    """:func:`point_source_basis_xy` on ``grid`` (sky positions, any orientation: the stamp is
+    placed in pixel space, as lenstronomy)."""
+    u, v = grid.to_aligned(x, y)
+    return point_source_basis_xy(psf, grid.u, grid.v, grid.pixel_scale, u, v)
 
 
 def point_source_image(

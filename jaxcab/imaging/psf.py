@@ -265,8 +265,10 @@ def point_source_basis(
     y: Float[ArrayLike, " n"],
 ) -> Float[Array, "n ny nx"]:
     """Unit-flux point sources at ``(x[k], y[k])`` (arcsec) on ``grid``: the pixel-integrated
-    PSF, shape ``(n, ny, nx)``; ``basis[k].sum()`` -> 1 for a source well inside the grid."""
-    return point_source_basis_xy(psf, grid.x, grid.y, grid.pixel_scale, x, y)
+    PSF, shape ``(n, ny, nx)``; ``basis[k].sum()`` -> 1 for a source well inside the grid.
+    Any orientation: the Gaussian is integrated over the pixels in pixel space."""
+    u, v = grid.to_aligned(x, y)
+    return point_source_basis_xy(psf, grid.u, grid.v, grid.pixel_scale, u, v)
 
 
 def point_source_image(
@@ -279,6 +281,7 @@ def point_source_image(
     """Sum of point sources of flux ``amp[k]`` (image units: flux summed over pixels) at
     ``(x[k], y[k])``, rendered on ``grid`` through ``psf``; shape ``(ny, nx)``."""
     amp = jnp.atleast_1d(jnp.asarray(amp, dtype=jnp.float64))
-    fx = pixel_fractions(grid.x, grid.pixel_scale, x, psf.sigma)
-    fy = pixel_fractions(grid.y, grid.pixel_scale, y, psf.sigma)
+    u, v = grid.to_aligned(x, y)
+    fx = pixel_fractions(grid.u, grid.pixel_scale, u, psf.sigma)
+    fy = pixel_fractions(grid.v, grid.pixel_scale, v, psf.sigma)
     return jnp.einsum("k,ki,kj->ij", amp, fy, fx)

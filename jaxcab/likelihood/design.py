@@ -96,8 +96,10 @@ def point_source_columns(
     else:
         basis = point_source_basis_xy
 
+    u, v = problem.frame.to_aligned(point_sources.x, point_sources.y)  # pixel axes
+
     def one(xc, yc):
-        return basis(problem.psf, xc, yc, problem.pixel_scale, point_sources.x, point_sources.y)
+        return basis(problem.psf, xc, yc, problem.pixel_scale, u, v)
 
     return jnp.swapaxes(jax.vmap(one)(problem.x_pix, problem.y_pix), 0, 1)
 
