@@ -121,6 +121,7 @@ class Observation:
         cutouts = tuple(self.cutouts)
         object.__setattr__(self, "cutouts", cutouts)
         validate_cutouts(self.frame, cutouts, x, y)  # on frame, disjoint, image k in cutout k
+        _check_variance_boxes(self.frame, self.psf, cutouts, x, y)
         if self.noise_map is not None:
             rms = np.asarray(self.noise_map, dtype=np.float64)
             if rms.shape != data.shape:
@@ -191,6 +192,23 @@ class Observation:
             z_lens=st.get("z_lens"), z_source=st.get("z_source"),
             name=f"{mock.case} seed {mock.seed}", _truth=mock.truth if keep_truth else None,
         )
+
+
+def _check_variance_boxes(frame, psf, cutouts, x, y) -> None:
+    """With a PSF variance map the likelihood estimates each image's amplitude from the
+    5 x 5 data pixels at (round(col - 0.49999), round(row - 0.49999)), lenstronomy's box
+    (:mod:`jaxcab.likelihood.imaging`): that box must lie in the image's cutout."""
+    if not (isinstance(psf, PixelPSF) and psf.variance_map is not None):
+        return
+    i, j = (np.asarray(v) for v in frame.arcsec_to_pixel(x, y))
+    for k, c in enumerate(cutouts):
+        r, q = int(np.round(i[k] - 0.49999)), int(np.round(j[k] - 0.49999))
+        if not (c.contains_pixel(r - 2, q - 2) and c.contains_pixel(r + 2, q + 2)):
+            raise ValueError(
+                f"quasar image {k}: the 5x5 pixel box (rows {r - 2}..{r + 2}, columns "
+                f"{q - 2}..{q + 2}) that sets its PSF-variance amplitude is not inside cutout "
+                f"{k} {c}: use larger cutouts"
+            )
 
 
 def _local_maxima(image: np.ndarray, r: int, mask: np.ndarray | None) -> np.ndarray:

@@ -69,15 +69,20 @@ class PixelPSF(eqx.Module):
 
     Fields: ``kernel`` (``(ky, kx)``, odd sizes, normalised to unit sum at construction; an
     array, so it can be differentiated or vmapped), ``supersampling_factor`` (static int >= 1:
-    the kernel's pixels are ``pixel_scale / supersampling_factor`` arcsec). ``ValueError`` for
-    even sizes, NaN/inf values or a non-positive sum. Negative pixels (e.g. from a PSF
-    subtraction) are allowed.
+    the kernel's pixels are ``pixel_scale / supersampling_factor`` arcsec), ``variance_map``
+    (None, or lenstronomy's ``psf_variance_map`` on the data's pixels, the shape of
+    :attr:`pixel_kernel`, >= 0: around a point source of amplitude ``A`` the pixel variance
+    grows by ``variance_map * A²``, see :mod:`jaxcab.likelihood.imaging`). ``ValueError`` for
+    even sizes, NaN/inf values, a non-positive sum, or a bad variance map. Negative kernel
+    pixels (e.g. from a PSF subtraction) are allowed.
     """
 
     kernel: Float[Array, "ky kx"]
     supersampling_factor: int = eqx.field(static=True)
+    variance_map: Float[Array, "py px"] | None = None
 
-    def __init__(self, kernel: Float[ArrayLike, "ky kx"], supersampling_factor: int = 1):
+    def __init__(self, kernel: Float[ArrayLike, "ky kx"], supersampling_factor: int = 1,
+                 variance_map: Float[ArrayLike, "py px"] | None = None):
         s = supersampling_factor
         if not is_int(s) or s < 1:
             raise ValueError(f"PixelPSF.supersampling_factor must be an int >= 1, got {s!r}")
@@ -87,6 +92,19 @@ class PixelPSF(eqx.Module):
             self.kernel = jnp.asarray(k / k.sum(), dtype=jnp.float64)
         else:  # rebuilt inside a transform: keep the tracer, normalise symbolically
             self.kernel = kernel / jnp.sum(kernel)
+        if variance_map is None or not is_concrete(variance_map):
+            self.variance_map = variance_map
+            return
+        vm = np.asarray(variance_map, dtype=float)
+        want = tuple(self.pixel_kernel.shape)
+        if vm.shape != want:
+            raise ValueError(
+                f"PixelPSF.variance_map must have the shape of the pixel-scale kernel {want}, "
+                f"got {vm.shape}"
+            )
+        if not np.all(np.isfinite(vm)) or np.any(vm < 0):
+            raise ValueError("PixelPSF.variance_map must be finite and >= 0")
+        self.variance_map = jnp.asarray(vm, dtype=jnp.float64)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -252,6 +270,28 @@ def point_source_basis_xy(
     return jnp.einsum("kia,ab,kjb->kij", wy, psf.kernel, wx)
 
 
+def variance_map_basis_xy(
+    psf: PixelPSF,
+    x_centres: Float[ArrayLike, " nx"],
+    y_centres: Float[ArrayLike, " ny"],
+    pixel_scale: float,
+    x: Float[ArrayLike, " n"],
+    y: Float[ArrayLike, " n"],
+) -> Float[Array, "n ny nx"]:
+    """``psf.variance_map`` centred on ``(x[k], y[k])`` (pixel-aligned arcsec, as
+    :func:`point_source_basis_xy`) by the same bilinear shift on the data's pixels (not
+    normalised, not supersampled: lenstronomy's ``add_layer2image`` of the map, see the
+    module docstring for the outer ring); shape ``(n, ny, nx)``, per unit amplitude²."""
+    if psf.variance_map is None:
+        raise ValueError("this PixelPSF has no variance_map")
+    vy, vx = psf.variance_map.shape
+    x = jnp.atleast_1d(jnp.asarray(x, dtype=jnp.float64))
+    y = jnp.atleast_1d(jnp.asarray(y, dtype=jnp.float64))
+    wx = _hat_weights(jnp.asarray(x_centres, dtype=jnp.float64), pixel_scale, x, vx, 1)
+    wy = _hat_weights(jnp.asarray(y_centres, dtype=jnp.float64), pixel_scale, y, vy, 1)
+    return jnp.einsum("kia,ab,kjb->kij", wy, psf.variance_map, wx)
+
+
 def point_source_basis(
     psf: PixelPSF, grid: PixelGrid, x: Float[ArrayLike, " n"], y: Float[ArrayLike, " n"]
 ) -> Float[Array, "n ny nx"]:
@@ -281,4 +321,5 @@ __all__ = [
     "point_source_basis_xy",
     "point_source_image",
     "render_surface_brightness",
+    "variance_map_basis_xy",
 ]

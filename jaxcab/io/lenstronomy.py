@@ -36,6 +36,12 @@ Conventions mapped (lenstronomy 1.14.2 -> jaxcab):
   b_n, hence its shape at a given R_sersic, differs from lenstronomy's by up to 0.02).
 - Light ``SHAPELETS``: ``amp`` (lenstronomy's order) <-> ``coefficients``, ``n_max``, ``beta``.
 
+Data: :func:`observation_from_kwargs` turns lenstronomy's ``kwargs_data`` / ``kwargs_psf``
+(and the quasar image positions) into an :class:`~jaxcab.observation.Observation` on the
+same pixels: any ``transform_pix2angle`` (flipped, rotated) is kept exactly by the frame's
+affine pix -> sky map (:meth:`~jaxcab.imaging.grid.PixelGrid.from_transform`), nothing is
+resampled, and the model is evaluated at the true sky positions of the (sub-)pixels.
+
 Several entries give a :class:`~jaxcab.mass.base.CompositeLens` (or
 :class:`~jaxcab.light.base.CompositeLight`); one entry gives the bare profile. Exports accept
 composites, :class:`~jaxcab.mass.base.StackedLens` (one entry per stacked profile) and bare
@@ -49,6 +55,11 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
+from jaxcab.imaging.cutouts import Cutout, make_cutouts
+from jaxcab.imaging.grid import PixelGrid
+from jaxcab.imaging.noise import NoiseModel
+from jaxcab.imaging.pixel_psf import PixelPSF
+from jaxcab.imaging.psf import GaussianPSF
 from jaxcab.light.base import CompositeLight, LightProfile
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
@@ -61,6 +72,7 @@ from jaxcab.mass.shear import Shear
 from jaxcab.mass.sheet import ConvergenceSheet
 from jaxcab.mass.sie import SIE
 from jaxcab.mass.sis import SIS
+from jaxcab.observation import Observation
 
 SUPPORTED_LENS_PROFILES = (
     "EPL",
@@ -466,3 +478,136 @@ def light_to_lenstronomy(light: LightProfile) -> tuple[list[str], list[dict]]:
     """(``light_model_list``, ``kwargs_light``) of a jaxcab light profile (composites flattened)."""
     entries = [_light_to_entry(p) for p in _flatten_light(light)]
     return [n for n, _ in entries], [kw for _, kw in entries]
+
+
+# --------------------------------------------------------------------------------- data
+_DATA_REQUIRED = ("image_data", "background_rms", "exposure_time", "transform_pix2angle",
+                  "ra_at_xy_0", "dec_at_xy_0")
+_DATA_OPTIONAL = ("noise_map",)
+_PSF_KEYS = {
+    "GAUSSIAN": ("psf_type", "fwhm", "truncation", "pixel_size"),
+    "PIXEL": ("psf_type", "kernel_point_source", "psf_variance_map",
+              "point_source_supersampling_factor", "kernel_point_source_normalisation",
+              "kernel_point_source_init", "pixel_size"),
+}
+#: cutout side when none is given (arcsec), as the paper's 40 pixels of 0.05"
+DEFAULT_CUTOUT_ARCSEC = 2.0
+
+
+def _scalar(kw: dict, key: str, what: str) -> float:
+    v = np.asarray(kw[key], dtype=float)
+    if v.shape != () or not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{what}[{key!r}] must be one finite number > 0, got {kw[key]!r}")
+    return float(v)
+
+
+def _match_size(vm: np.ndarray, n: int) -> np.ndarray:
+    """lenstronomy's ``kernel_util.match_kernel_size``: cut or zero-pad a square map to n."""
+    m = len(vm)
+    if m == n:
+        return vm
+    if m > n:
+        a = (m - n) // 2
+        return vm[a:a + n, a:a + n]
+    out = np.zeros((n, n))
+    a = (n - m) // 2
+    out[a:a + m, a:a + m] = vm
+    return out
+
+
+def psf_from_kwargs(kwargs_psf: dict) -> GaussianPSF | PixelPSF:
+    """The jaxcab PSF of lenstronomy's ``kwargs_psf``: ``"GAUSSIAN"`` (``fwhm`` arcsec,
+    ``truncation``) or ``"PIXEL"`` (``kernel_point_source``, odd, normalised;
+    ``point_source_supersampling_factor``; ``psf_variance_map`` matched to the pixel kernel's
+    size and divided by the kernel's input sum², as lenstronomy 1.14.2's ``PSF``).
+    ``ValueError`` for other types, unknown or missing keys, an even or bad kernel."""
+    kw = dict(kwargs_psf)
+    kind = kw.get("psf_type")
+    if kind not in _PSF_KEYS:
+        raise ValueError(f"kwargs_psf['psf_type'] must be 'PIXEL' or 'GAUSSIAN', got {kind!r}")
+    _check_keys(kw, _PSF_KEYS[kind], f"kwargs_psf ({kind})")
+    if kind == "GAUSSIAN":
+        if "fwhm" not in kw:
+            raise ValueError("kwargs_psf (GAUSSIAN) is missing 'fwhm' (arcsec)")
+        return GaussianPSF.from_fwhm(_scalar(kw, "fwhm", "kwargs_psf"),
+                                     float(kw.get("truncation", 5.0)))
+    if "kernel_point_source" not in kw:
+        raise ValueError("kwargs_psf (PIXEL) is missing 'kernel_point_source'")
+    if not kw.get("kernel_point_source_normalisation", True):
+        raise ValueError("kernel_point_source_normalisation=False is not supported "
+                         "(jaxcab normalises the kernel to unit sum)")
+    kernel = np.asarray(kw["kernel_point_source"], dtype=float)
+    if kernel.ndim != 2 or kernel.shape[0] % 2 == 0 or kernel.shape[1] % 2 == 0:
+        raise ValueError(f"kwargs_psf['kernel_point_source'] must be a 2-D kernel of odd "
+                         f"sizes (centred on its middle pixel), got shape {kernel.shape}")
+    s = kw.get("point_source_supersampling_factor", 1)
+    psf = PixelPSF(kernel, s)
+    vm = kw.get("psf_variance_map")
+    if vm is None:
+        return psf
+    vm = np.asarray(vm, dtype=float)
+    if vm.ndim != 2 or vm.shape[0] != vm.shape[1] or vm.shape[0] % 2 == 0:
+        raise ValueError(f"kwargs_psf['psf_variance_map'] must be square of odd size, got "
+                         f"shape {vm.shape}")
+    n = psf.pixel_kernel.shape[0]
+    vm = _match_size(vm, n) / float(kernel.sum()) ** 2
+    return PixelPSF(kernel, s, vm)
+
+
+def observation_from_kwargs(
+    kwargs_data: dict,
+    kwargs_psf: dict,
+    x_images,
+    y_images,
+    *,
+    cutout_size: int | None = None,
+    cutouts: Sequence[Cutout] | None = None,
+    min_cutout_size: int = 10,
+    supersampling: int = 1,
+    z_lens: float | None = None,
+    z_source: float | None = None,
+    name: str = "",
+):
+    """An :class:`~jaxcab.observation.Observation` of lenstronomy-style data.
+
+    ``kwargs_data``: ``image_data`` (ny, nx) counts/s, ``background_rms`` (counts/s),
+    ``exposure_time`` (s, one number), ``transform_pix2angle`` (2, 2) and ``ra_at_xy_0``,
+    ``dec_at_xy_0`` (arcsec; ``(ra, dec) = T @ (col, row) + (ra0, dec0)``), optional
+    ``noise_map`` (rms, replaces the model-based variance as in lenstronomy).
+    ``kwargs_psf``: see :func:`psf_from_kwargs`. ``x_images``, ``y_images`` (4,): the quasar
+    images (arcsec, the same ra/dec frame). Cutouts: ``cutouts`` as given, or
+    :func:`~jaxcab.imaging.cutouts.make_cutouts` of side ``cutout_size`` pixels (None: 2" in
+    this image's pixels) down to ``min_cutout_size``. ``supersampling``: of the extended
+    light (lenstronomy's ``supersampling_factor``). ``ValueError`` naming the problem for a
+    missing or unknown key, a non-finite pixel, an even kernel, an image off the frame,
+    overlapping cutouts.
+    """
+    kw = dict(kwargs_data)
+    for key in _DATA_REQUIRED:
+        if key not in kw or kw[key] is None:
+            raise ValueError(f"kwargs_data is missing {key!r} (needed: {list(_DATA_REQUIRED)})")
+    _check_keys(kw, _DATA_REQUIRED + _DATA_OPTIONAL, "kwargs_data")
+    data = np.asarray(kw["image_data"], dtype=float)
+    if data.ndim != 2:
+        raise ValueError(f"kwargs_data['image_data'] must be 2-D, got shape {data.shape}")
+    bad = int(np.sum(~np.isfinite(data)))
+    if bad:
+        raise ValueError(f"kwargs_data['image_data'] has {bad} NaN/inf pixels")
+    ny, nx = data.shape
+    frame = PixelGrid.from_transform(nx, ny, kw["transform_pix2angle"], kw["ra_at_xy_0"],
+                                     kw["dec_at_xy_0"])
+    noise = NoiseModel(_scalar(kw, "background_rms", "kwargs_data"),
+                       _scalar(kw, "exposure_time", "kwargs_data"))
+    psf = psf_from_kwargs(kwargs_psf)
+    if cutouts is None:
+        size = (int(round(DEFAULT_CUTOUT_ARCSEC / frame.pixel_scale)) if cutout_size is None
+                else cutout_size)
+        cutouts = make_cutouts(frame, x_images, y_images, size=size,
+                               min_size=min(min_cutout_size, size))
+    meta = {"transform_pix2angle": frame.transform_pix2angle.tolist(),
+            "ra_at_xy_0": float(kw["ra_at_xy_0"]), "dec_at_xy_0": float(kw["dec_at_xy_0"])}
+    return Observation(
+        data=data, frame=frame, psf=psf, noise=noise, x_images=x_images, y_images=y_images,
+        cutouts=tuple(cutouts), supersampling=supersampling, noise_map=kw.get("noise_map"),
+        z_lens=z_lens, z_source=z_source, name=name, metadata=meta,
+    )

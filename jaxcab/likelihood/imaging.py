@@ -16,7 +16,17 @@ model structure):
    lenstronomy's ``source_marg=True`` (``de_lens.marginalization_new(M_inv, d_prior=None)``
    = ``1/2 log det M^-1``), without its ``linear_prior`` option and without the constant
    ``n_lin/2 log 2 pi`` (neither depends on the parameters);
-5. optionally the image-position term (:mod:`~jaxcab.likelihood.positions`):
+5. a :class:`~jaxcab.imaging.pixel_psf.PixelPSF` with a ``variance_map`` adds, as
+   lenstronomy 1.14.2's ``ImageModel._error_map_psf`` (``fix_psf_variance_map=False``), the
+   PSF-model variance ``E = sum_k A_k² V(x - x_k)`` around every point source ``k`` to both
+   variances (solve weights ``1 / (C_D + E)``, likelihood ``C_D_model + E``): see
+   :func:`psf_variance`. lenstronomy does not take ``A_k`` from the linear solve (and does
+   not iterate): it estimates it from the *data*, ``max(sum of the 5 x 5 data pixels at
+   (round(col - 0.49999), round(row - 0.49999)), 0) / (sum of the kernel's central 5 x 5)``,
+   0 within 3 pixels of the frame edge; so does jaxcab (on the cutout pixels of that box,
+   which :class:`~jaxcab.observation.Observation` checks hold the whole box). ``A_k`` is
+   piecewise constant in the positions: no gradient flows through it;
+6. optionally the image-position term (:mod:`~jaxcab.likelihood.positions`):
    ``log L += -(chi²_src + chi²_obs) / 2``.
 
 Batches: ``data`` with a leading realisation axis gives results with that axis; the design
@@ -35,6 +45,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxcab.imaging.noise import variance
+from jaxcab.imaging.pixel_psf import PixelPSF, variance_map_basis_xy
 from jaxcab.light.base import LightProfile
 from jaxcab.light.point_source import PointSources
 from jaxcab.likelihood.design import Lens, design_matrix
@@ -79,11 +90,68 @@ class LikelihoodResult(eqx.Module):
     n_pixels: Int[Array, ""]
 
 
-def _solve_one(columns, mask, noise, shape, d, var_solve, var_fixed, opts, marginalize):
+#: half-width (pixels) of lenstronomy's amplitude box (``kernel_util.estimate_amp``: 5 x 5)
+_AMP_BOX = 2
+
+
+def psf_variance_amplitudes(
+    problem: CutoutProblem, data: Float[Array, "n_cut H W"], point_sources: PointSources
+) -> Float[Array, " n_ps"]:
+    """The point-source amplitudes of the PSF variance term, from the data as lenstronomy
+    1.14.2's ``kernel_util.estimate_amp`` (see the module docstring), ``(n_ps,)``; no
+    gradient. Counts the cutout pixels of each 5 x 5 box."""
+    i, j = problem.frame.arcsec_to_pixel(point_sources.x, point_sources.y)
+    xi = jnp.round(jax.lax.stop_gradient(j) - 0.49999)
+    yi = jnp.round(jax.lax.stop_gradient(i) - 0.49999)
+    n0, n1 = problem.frame.shape  # lenstronomy: num_pix_x, num_pix_y = np.shape(data)
+    inside = (xi > 2) & (xi < n0 - 2) & (yi > 2) & (yi < n1 - 2)
+    _, h, w = problem.shape
+    rows = problem.windows[:, 0, None] + jnp.arange(h)  # (n_cut, H) frame rows
+    cols = problem.windows[:, 1, None] + jnp.arange(w)
+    in_r = jnp.abs(rows[None] - yi[:, None, None]) <= _AMP_BOX  # (n_ps, n_cut, H)
+    in_c = jnp.abs(cols[None] - xi[:, None, None]) <= _AMP_BOX
+    box = in_r[..., :, None] & in_c[..., None, :] & problem.mask[None]
+    total = jnp.sum(jnp.where(box, data[None], 0.0), axis=(1, 2, 3))
+    k = problem.psf.pixel_kernel
+    cy, cx = (k.shape[0] - 1) // 2, (k.shape[1] - 1) // 2
+    b = _AMP_BOX
+    k_sum = jnp.sum(k[max(cy - b, 0):cy + b + 1, max(cx - b, 0):cx + b + 1])
+    return jax.lax.stop_gradient(jnp.where(inside, jnp.maximum(total, 0.0) / k_sum, 0.0))
+
+
+def psf_variance(
+    problem: CutoutProblem, data: Float[Array, "n_cut H W"], point_sources: PointSources
+) -> Float[Array, "n_cut H W"]:
+    """The PSF-model variance ``E`` (counts/s)² on the cutouts (module docstring, item 5):
+    ``psf.variance_map`` times the amplitude² of :func:`psf_variance_amplitudes`, centred on
+    each point source; 0 on padded pixels. Needs a PixelPSF with a variance map."""
+    psf = problem.psf
+    if not isinstance(psf, PixelPSF) or psf.variance_map is None:
+        raise ValueError("psf_variance needs a PixelPSF with a variance_map")
+    amp2 = psf_variance_amplitudes(problem, data, point_sources) ** 2
+    u, v = problem.frame.to_aligned(point_sources.x, point_sources.y)
+
+    def one(xc, yc):
+        return variance_map_basis_xy(psf, xc, yc, problem.pixel_scale, u, v)
+
+    maps = jax.vmap(one)(problem.x_pix, problem.y_pix)  # (n_cut, n_ps, H, W)
+    return jnp.where(problem.mask, jnp.einsum("p,cphw->chw", amp2, maps), 0.0)
+
+
+def _has_variance_map(problem: CutoutProblem) -> bool:
+    return isinstance(problem.psf, PixelPSF) and problem.psf.variance_map is not None
+
+
+def _solve_one(columns, mask, noise, shape, d, var_solve, var_fixed, opts, marginalize,
+               extra=None):
+    if extra is not None:
+        var_solve = var_solve + extra
     w = jnp.where(mask, 1.0 / var_solve.ravel(), 0.0)
     sol = solve_weighted(columns, d.ravel(), w, **opts)
     model = (sol.amplitudes @ columns).reshape(shape)
     var = variance(model, noise) if var_fixed is None else var_fixed
+    if extra is not None:
+        var = var + extra
     chi2 = jnp.sum(jnp.where(mask.reshape(shape), (model - d) ** 2 / var, 0.0))
     logl = -0.5 * chi2
     if marginalize:
@@ -128,10 +196,12 @@ def log_likelihood(
     mask = problem.mask.ravel()
     opts = dict(ridge=ridge, degenerate_tol=degenerate_tol)
 
+    use_e = _has_variance_map(problem) and point_sources is not None
+
     def one(d, var_solve, var_fixed):
-        return _solve_one(
-            columns, mask, data.noise, problem.shape, d, var_solve, var_fixed, opts, marginalize
-        )
+        extra = psf_variance(problem, d, point_sources) if use_e else None
+        return _solve_one(columns, mask, data.noise, problem.shape, d, var_solve, var_fixed,
+                          opts, marginalize, extra)
 
     if data.batched:
         logl, chi2, sol, model = jax.vmap(one)(data.data, data.solve_variance, data.fixed_variance)
