@@ -1,0 +1,100 @@
+"""The reader of the shared real-quad folders on the four lenses (skipped without the folder).
+
+The folder is ``$JAXCAB_REAL_QUADS``, or ``shared/data/real_quads`` beside the clone (CI:
+``../shared``) or one level higher (a git worktree under ``wt/``).
+"""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jaxcab  # noqa: F401  (float64)
+from jaxcab.io.real_quads import load_real_quad
+from jaxcab.lensing import magnification
+from jaxcab.light.point_source import PointSources
+from jaxcab.likelihood.imaging import psf_variance, psf_variance_amplitudes
+from jaxcab.likelihood.problem import make_data, problem_for
+
+LENSES = ("PSJ1606-2333", "J0405-3308", "J1251+2935", "J0259-1635")
+
+
+def real_quads_dir() -> Path | None:
+    env = os.environ.get("JAXCAB_REAL_QUADS")
+    if env:
+        return Path(env)
+    for base in Path(__file__).resolve().parents[1:4]:
+        p = base / "shared" / "data" / "real_quads"
+        if p.is_dir():
+            return p
+    return None
+
+
+ROOT = real_quads_dir()
+pytestmark = pytest.mark.skipif(ROOT is None, reason="shared real_quads folder not found")
+
+
+@pytest.mark.parametrize("lens", LENSES)
+def test_load_real_quad(lens):
+    q = load_real_quad(ROOT / lens)
+    obs = q.observation
+    with np.load(next((ROOT / lens).glob("*_hst.npz"))) as d:
+        np.testing.assert_allclose(obs.frame.transform_pix2angle, d["transform_pix2angle"],
+                                   rtol=1e-13)
+        assert obs.data.shape == d["image_data"].shape and np.array_equal(obs.data,
+                                                                          d["image_data"])
+        i, j = obs.frame.arcsec_to_pixel(obs.x_images, obs.y_images)
+        np.testing.assert_allclose(j, d["x_image_pix"], atol=1e-9)
+        np.testing.assert_allclose(i, d["y_image_pix"], atol=1e-9)
+        # the samana-masked map, rescaled by the kernel's sum² as lenstronomy does
+        vm = d["psf_variance_map_samana_masked"] / d["psf_kernel"].sum() ** 2
+        np.testing.assert_allclose(obs.psf.variance_map, vm, rtol=1e-12)
+    assert obs.frame.orientation[0][0] < 0  # RA grows to the left
+    assert obs.name == lens and 0 < obs.z_lens < obs.z_source
+    assert len(obs.cutouts) == 4
+    # the published start macromodel reproduces samana's lenstronomy magnifications
+    mu = np.asarray(magnification(q.start_lens(), obs.x_images, obs.y_images))
+    np.testing.assert_allclose(mu, q.meta["checks"]["macromodel_mu"], atol=6e-4)
+    assert q.start_lens_light().n_linear == len(q.meta["lens_light"]["model_list"])
+
+
+def test_log_flux_ratios_and_variants():
+    q = load_real_quad(ROOT / "J1251+2935")
+    f, c = q.log_flux_ratios()
+    r = q.flux_ratios
+    np.testing.assert_allclose(f[:3], -np.log(r), rtol=1e-14)
+    np.testing.assert_allclose(f[3], np.log(r[0] / r[1]), rtol=1e-14)
+    np.testing.assert_allclose(np.diag(c)[:3], np.diag(q.flux_ratio_cov) / r**2, rtol=1e-12)
+    assert np.all(np.linalg.eigvalsh(c) > -1e-12) and c.shape == (6, 6)
+    # F12 = F02 - F01: its variance follows the pair's covariance
+    np.testing.assert_allclose(c[3, 3], c[0, 0] + c[1, 1] - 2 * c[0, 1], rtol=1e-12)
+    assert load_real_quad(ROOT / "J1251+2935", variance_map="none").observation.psf \
+        .variance_map is None
+    full = load_real_quad(ROOT / "J1251+2935", variance_map="full").observation.psf.variance_map
+    assert float(np.sum(full)) > float(np.sum(q.observation.psf.variance_map))
+    with pytest.raises(ValueError, match="variance_map must be one of"):
+        load_real_quad(ROOT / "J1251+2935", variance_map="masked")
+    with pytest.raises(ValueError, match="not a folder"):
+        load_real_quad(ROOT / "nope")
+
+
+def test_psf_variance_on_real_data():
+    """The variance term on a real lens: amplitudes from the 5x5 box (lenstronomy's rule,
+    checked here by hand on the frame), E peaks at the quasars above the background."""
+    q = load_real_quad(ROOT / "PSJ1606-2333")
+    obs = q.observation
+    problem = problem_for(obs)
+    data = make_data(problem, obs.data, obs.noise)
+    ps = PointSources(obs.x_images, obs.y_images, np.ones(4))
+    amp = np.asarray(psf_variance_amplitudes(problem, data.data, ps))
+    i, j = (np.asarray(v) for v in obs.frame.arcsec_to_pixel(obs.x_images, obs.y_images))
+    k = np.asarray(obs.psf.kernel)
+    c = (k.shape[0] - 1) // 2
+    for n in range(4):
+        r, s = int(round(i[n] - 0.49999)), int(round(j[n] - 0.49999))
+        box = obs.data[r - 2:r + 3, s - 2:s + 3].sum()
+        np.testing.assert_allclose(amp[n], max(box, 0) / k[c - 2:c + 3, c - 2:c + 3].sum(),
+                                   rtol=1e-12)
+    e = np.asarray(psf_variance(problem, data.data, ps))
+    assert np.all(e.reshape(4, -1).max(axis=1) > float(obs.noise.sigma_bkg) ** 2)
