@@ -13,8 +13,13 @@ supersampling of the extended light, and optionally the redshifts. It is fitted 
 that no truth exists: ``init="truth"`` needs an observation made by :meth:`Observation.from_mock`.
 
 Build one by hand with :func:`make_observation` (finds the images and cutouts if not given),
-from a mock with :meth:`Observation.from_mock`, or from FITS files with
-:func:`jaxcab.io.fits.read_observation`.
+from a mock with :meth:`Observation.from_mock`, from FITS files with
+:func:`jaxcab.io.fits.read_observation`, from lenstronomy's ``kwargs_data`` / ``kwargs_psf``
+with :func:`jaxcab.io.lenstronomy.observation_from_kwargs` (any pix -> sky transform: the
+frame may be flipped or rotated, see :mod:`jaxcab.imaging.grid`), or from the shared real-quad
+folders with :func:`jaxcab.io.real_quads.load_real_quad`. With a PSF variance map
+(:class:`~jaxcab.imaging.pixel_psf.PixelPSF`) the 5 x 5 pixel box that sets each image's
+variance amplitude must lie in its cutout (checked).
 
 Automatic image positions (:func:`find_quasar_images`), the rule:
 
