@@ -222,3 +222,12 @@ def test_bad_input_names_the_problem(rng):
     with pytest.raises(ValueError, match="5x5 pixel box"):
         tight = (Cutout(10, 9, 5, 5), *CUTOUTS[1:])
         observation_from_kwargs(kw_data, kw_psf, x, y, cutouts=tight)
+
+
+def test_fits_writer_refuses_a_rotated_frame(rng, tmp_path):
+    from jaxcab.io.fits import write_observation
+
+    kw_data, kw_psf, x, y = kwargs(TRANSFORMS["rotated"], rng)
+    obs = observation_from_kwargs(kw_data, kw_psf, x, y, cutouts=CUTOUTS)
+    with pytest.raises(ValueError, match="aligned grid"):
+        write_observation(tmp_path / "a.fits", obs)

@@ -241,6 +241,8 @@ def write_fits_image(
         raise ValueError("image has NaN/inf pixels")
     if not (np.isfinite(exposure_time) and exposure_time > 0):
         raise ValueError(f"exposure_time must be > 0 s, got {exposure_time!r}")
+    if not grid.aligned:  # the header below writes an unrotated CD matrix
+        raise ValueError(f"writing FITS needs an aligned grid, got orientation {grid.orientation}")
     d = grid.pixel_scale
     ny, nx = grid.shape
     # 0-based pixel of the jaxcab origin; FITS pixels are 1-based
