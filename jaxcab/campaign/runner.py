@@ -11,6 +11,13 @@ cluster this module creates), then recorded as failed (``KilledWorker``).
 Ctrl-C: the pending futures are cancelled, the cluster this module made is closed, the
 summary is printed and ``KeyboardInterrupt`` is raised again; what was written stays.
 
+Never stuck: the client waits for results in slices of ``poll_s`` seconds and checks that
+the scheduler still has a worker; with none for ``no_worker_timeout_s`` seconds (every worker
+process killed, a cluster that lost its jobs) the run stops with :class:`CampaignStalled`
+naming the tasks left; a rerun resumes. One run per store: the store's lock
+(:func:`~jaxcab.campaign.store.lock_store`) is held for the whole run. Result files that are
+unreadable (truncated, corrupted) are rerun and named in the summary (``bad_results``).
+
 On a Slurm cluster: build ``dask_jobqueue.SLURMCluster(...)``, ``Client(cluster)``, and pass
 ``client=``; each worker then needs ``JAX``/``XLA`` thread settings matching its cores.
 """
@@ -26,7 +33,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from jaxcab.campaign.spec import CampaignSpec, Task, load_spec
-from jaxcab.campaign.store import Store
+from jaxcab.campaign.store import Store, lock_store
 from jaxcab.campaign.worker import format_exception, run_task
 
 
@@ -45,6 +52,7 @@ class RunSummary:
     task_s: list[float] = dataclasses.field(default_factory=list)
     errors: dict[str, str] = dataclasses.field(default_factory=dict)
     status: dict[str, int] = dataclasses.field(default_factory=dict)
+    bad_results: list[str] = dataclasses.field(default_factory=list)
 
     def text(self) -> str:
         import numpy as np
@@ -55,6 +63,8 @@ class RunSummary:
         if self.task_s:
             t = np.asarray(self.task_s)
             lines.append(f"task time: median {np.median(t):.1f} s, max {t.max():.1f} s")
+        for name in self.bad_results:
+            lines.append(f"  UNREADABLE result {name}: rerun")
         if self.status:
             s = self.status
             lines.append(f"store: {s['done']}/{s['total']} done, {s['failed']} failed, "
@@ -113,6 +123,8 @@ def run_campaign(
     retry_failed: bool = True,
     progress: bool = True,
     on_result: Callable[[Task, dict | None, str | None], None] | None = None,
+    poll_s: float = 2.0,
+    no_worker_timeout_s: float = 120.0,
 ) -> RunSummary:
     """Run the pending tasks of ``spec`` (a :class:`CampaignSpec` or a TOML path) into the
     store ``out`` (created or resumed) and return a :class:`RunSummary`.
@@ -123,44 +135,66 @@ def run_campaign(
     ``only``: run only these ids. ``retry_failed``: rerun tasks with a failure record (else
     leave them). ``on_result(task, result | None, error | None)``: called in the client after
     each task is stored. The retry budget for lost workers is the largest ``max_retries`` of
-    the spec's fit options.
+    the spec's fit options. ``poll_s``, ``no_worker_timeout_s`` (s): the liveness check (see
+    the module docstring). Raises :class:`~jaxcab.campaign.store.StoreLocked` if another run
+    holds the store, :class:`CampaignStalled` if no worker is left.
     """
     if not isinstance(spec, CampaignSpec):
         spec = load_spec(spec)
     if n_workers < 1 or threads_per_worker < 1:
         raise ValueError(f"n_workers and threads_per_worker must be >= 1, got {n_workers}, "
                          f"{threads_per_worker}")
-    store = Store.create(out, spec)
-    ids = {t.id for t in spec.tasks} if only is None else set(only)
-    failed_before = store.failed_ids()
-    todo = [t for t in store.pending(ids) if retry_failed or t.id not in failed_before]
-    summary = RunSummary(skipped=len(ids) - len(todo))
-    t0 = time.perf_counter()
-    if not todo:
-        summary.status = store.status({t.id for t in spec.tasks})
-        if progress:
-            print(summary.text(), flush=True)
-        return summary
-    retries = max(int(t.fit.get("max_retries", 1)) for t in todo)
-    ctx = (contextlib.nullcontext(client) if client is not None
-           else _local_client(n_workers, threads_per_worker, retries, memory_limit))
-    try:
-        with ctx as cl:
-            _run(cl, store, todo, task_fn, summary, progress, on_result)
-    except KeyboardInterrupt:
-        summary.interrupted = True
-        raise
-    finally:
-        summary.wall_s = time.perf_counter() - t0
-        summary.status = store.status({t.id for t in spec.tasks})
-        if progress:
-            print(summary.text(), flush=True)
+    if not (poll_s > 0 and no_worker_timeout_s > 0):
+        raise ValueError(f"poll_s and no_worker_timeout_s must be > 0, got {poll_s}, "
+                         f"{no_worker_timeout_s}")
+    Path(out).mkdir(parents=True, exist_ok=True)
+    with lock_store(out):
+        store = Store.create(out, spec)
+        ids = {t.id for t in spec.tasks} if only is None else set(only)
+        failed_before = store.failed_ids()
+        todo = [t for t in store.pending(ids) if retry_failed or t.id not in failed_before]
+        summary = RunSummary(skipped=len(ids) - len(todo),
+                             bad_results=[p.name for p in store.bad_results()])
+        t0 = time.perf_counter()
+        if not todo:
+            summary.status = store.status({t.id for t in spec.tasks})
+            if progress:
+                print(summary.text(), flush=True)
+            return summary
+        retries = max(int(t.fit.get("max_retries", 1)) for t in todo)
+        ctx = (contextlib.nullcontext(client) if client is not None
+               else _local_client(n_workers, threads_per_worker, retries, memory_limit))
+        try:
+            with ctx as cl:
+                _run(cl, store, todo, task_fn, summary, progress, on_result,
+                     poll_s, no_worker_timeout_s)
+        except KeyboardInterrupt:
+            summary.interrupted = True
+            raise
+        finally:
+            summary.wall_s = time.perf_counter() - t0
+            summary.status = store.status({t.id for t in spec.tasks})
+            if progress:
+                print(summary.text(), flush=True)
     return summary
 
 
+class CampaignStalled(RuntimeError):
+    """No Dask worker was alive for ``no_worker_timeout_s``: the run cannot progress."""
+
+
+def _n_workers(client) -> int | None:
+    try:
+        return len(client.scheduler_info(n_workers=-1)["workers"])
+    except TypeError:  # older distributed: no n_workers argument
+        return len(client.scheduler_info()["workers"])
+    except Exception:  # noqa: BLE001 (a scheduler that cannot answer counts as unknown)
+        return None
+
+
 def _run(client, store: Store, todo: list[Task], task_fn, summary: RunSummary, progress,
-         on_result) -> None:
-    from dask.distributed import as_completed
+         on_result, poll_s: float, no_worker_timeout_s: float) -> None:
+    from dask.distributed import wait
     from tqdm.auto import tqdm
 
     run_tag = uuid.uuid4().hex[:6]
@@ -171,8 +205,33 @@ def _run(client, store: Store, todo: list[Task], task_fn, summary: RunSummary, p
     summary.submitted = len(todo)
     bar = tqdm(total=len(todo), unit="task", desc=store.name, disable=not progress,
                dynamic_ncols=True)
+    def completed():
+        """Futures as they finish; CampaignStalled when no worker is left."""
+        pending = {f for f, _ in futures.values()}
+        alone_since = None
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=poll_s, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            yield from done
+            if done:
+                alone_since = None
+                continue
+            if _n_workers(client) == 0:
+                alone_since = alone_since or time.monotonic()
+                if time.monotonic() - alone_since > no_worker_timeout_s:
+                    left = sorted(futures[f.key][1].id for f in pending)
+                    raise CampaignStalled(
+                        f"no Dask worker alive for {no_worker_timeout_s:g} s with "
+                        f"{len(left)} task(s) left ({', '.join(left[:5])}"
+                        f"{', ...' if len(left) > 5 else ''}); finished tasks are stored, "
+                        f"rerun to resume")
+            else:
+                alone_since = None
+
     try:
-        for fut in as_completed([f for f, _ in futures.values()]):
+        for fut in completed():
             task = futures.pop(fut.key)[1]
             result, error = None, None
             if fut.status == "finished":

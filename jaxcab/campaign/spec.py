@@ -34,13 +34,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from jaxcab.fit.results import MODELS
-from jaxcab.mocks.make import CASES
+from jaxcab.mocks.make import CASES, check_mock_options
 from jaxcab.mocks.suites import PAPER27_CASES, SUITES, MockSpec, suite_specs
 
 METHODS = (*MODELS, "cab")
@@ -75,7 +76,17 @@ _LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
-_LABEL = re.compile(r"^[A-Za-z0-9_.+-]+$")
+_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")  # no leading '.', so never '.' or '..'
+
+
+def check_task_id(task_id) -> str:
+    """``task_id`` if it is a safe file name (letters, digits, '_.+-', not starting with '.',
+    at most 200 characters); else ``ValueError``. Ids name files in a store, so a crafted
+    ``tasks.json`` must not reach outside it."""
+    if not (isinstance(task_id, str) and len(task_id) <= 200 and _LABEL.match(task_id)):
+        raise ValueError(f"bad task id {task_id!r}: letters, digits and '_.+-' only, not "
+                         f"starting with '.', at most 200 characters")
+    return task_id
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,7 +111,7 @@ class Task:
         m = d["mock"]
         spec = MockSpec(m["case"], m["configuration"], float(m["p_min"]), int(m["seed"]),
                         m["source"], tuple((k, v) for k, v in m["overrides"]))
-        return cls(d["id"], d["group"], spec, dict(d["fit"]))
+        return cls(check_task_id(d["id"]), d["group"], spec, dict(d["fit"]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,15 +177,40 @@ def _check_fit(fit: dict, where: str) -> dict:
                          f"pixels, got {out['cab_cutout_size']}")
     for key in ("sigma_s", "pcc"):
         v = out[key]
-        if not (isinstance(v, int | float) and 0 <= v and (key == "sigma_s" or v <= 1)):
-            raise ValueError(f"{where}: fit.{key} must be a number >= 0 (pcc <= 1), got {v!r}")
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                and 0 <= v and (key == "sigma_s" or v <= 1)):
+            raise ValueError(f"{where}: fit.{key} must be a finite number >= 0 (pcc <= 1), "
+                             f"got {v!r}")
     return out
+
+
+#: make_mock keywords that are not DEFAULTS / lens-prior overrides
+_MOCK_KWARGS = ("psf", "lens_light", "snr_arc_range", "max_draws")
 
 
 def _check_mock(mock: dict, where: str) -> dict:
     if not isinstance(mock, dict):
         raise ValueError(f"{where}: mock must be a table")
     return dict(mock)
+
+
+def _check_mock_keys(mock: dict, cases, where: str) -> None:
+    """The [mock] options checked now (names and values), not later inside the workers."""
+    opts = {k: v for k, v in mock.items() if k not in _MOCK_KWARGS}
+    for case in cases:
+        try:
+            check_mock_options(case, opts, max_draws=mock.get("max_draws", 50))
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{where} [mock]: {err}") from err
+
+
+def _int_option(g: dict, key: str, default, where: str, lo: int):
+    v = g.get(key, default)
+    if v is None and default is None:
+        return None
+    if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo):
+        raise ValueError(f"{where}: {key} must be an integer >= {lo}, got {v!r}")
+    return v
 
 
 def _task_id(label: str, spec: MockSpec, fit: dict) -> str:
@@ -194,7 +230,8 @@ def parse_spec(text: str) -> CampaignSpec:
     _check_keys(raw, _TOP_KEYS, "spec")
     name = raw.get("name")
     if not (isinstance(name, str) and _LABEL.match(name)):
-        raise ValueError(f"spec: name must be a string of letters, digits, '_.+-', got {name!r}")
+        raise ValueError(f"spec: name must be a string of letters, digits, '_.+-' starting "
+                         f"with a letter or digit, got {name!r}")
     top_mock = _check_mock(raw.get("mock", {}), "spec")
     top_fit = raw.get("fit", {})
     groups = raw.get("group")
@@ -221,8 +258,14 @@ def parse_spec(text: str) -> CampaignSpec:
         source = mock.pop("source", None)
         fit = _check_fit({**top_fit, **g.get("fit", {})}, where)
         kw = {"case": case} if suite == "high_snr" else {}
-        specs = suite_specs(suite, int(g.get("seed", 0)), g.get("n"), **kw, **mock)
+        seed = _int_option(g, "seed", 0, where, 0)
+        n = _int_option(g, "n", None, where, 1)
         cases = g.get("cases")
+        if suite == "high_snr":
+            _check_mock_keys(mock, [case], where)
+        else:
+            _check_mock_keys(mock, cases if isinstance(cases, list) else PAPER27_CASES, where)
+        specs = suite_specs(suite, seed, n, **kw, **mock)
         if cases is not None:
             if suite != "paper27" or not isinstance(cases, list) or not cases \
                     or any(c not in PAPER27_CASES for c in cases):

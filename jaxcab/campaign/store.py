@@ -6,23 +6,31 @@ Layout of ``DIR``::
     DIR/tasks.json           the task list (ids and their mock / fit options)
     DIR/results/<id>.json    one finished task (plain numbers, see jaxcab.campaign.worker)
     DIR/failures/<id>.json   one failed task: error, traceback, attempts
+    DIR/lock                 the pid of the run using the store (``flock``-ed while it runs)
 
-Every file is written atomically (a temporary file in the same folder, then ``os.replace``):
-a campaign killed at any point leaves only whole files, and a rerun skips every id that has a
-result. A success removes the task's failure record; a failure never overwrites a result.
+Every file is written atomically (:mod:`jaxcab._atomic`: a temporary file in the same folder,
+fsync, ``os.replace``, fsync of the folder): a campaign killed at any point leaves only whole
+files, and a rerun skips every id that has a readable result. A result file that is not a
+JSON object (truncated or corrupted by hand) does not count as done: it is listed by
+:meth:`Store.bad_results` and rerun. A success removes the task's failure record; a failure
+never overwrites a result. Task ids are checked (:func:`~jaxcab.campaign.spec.check_task_id`)
+wherever they name a file, so a crafted ``tasks.json`` cannot write outside the store.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
-import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from jaxcab.campaign.spec import CampaignSpec, Task, parse_spec
+from jaxcab._atomic import write_text_atomic
+from jaxcab.campaign.spec import CampaignSpec, Task, check_task_id, parse_spec
 
 FORMAT = "jaxcab-campaign"
 VERSION = 1
@@ -48,20 +56,64 @@ def _clean(obj):
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` via a temporary file and ``os.replace``."""
+    """Write ``obj`` as strict JSON (NaN -> null) to ``path`` atomically (mode 0o644 less
+    the umask)."""
     text = json.dumps(_clean(json.loads(json.dumps(obj, default=_default))), indent=1,
                       allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    write_text_atomic(path, text)
+
+
+def _read_json(path: Path) -> Any:
+    """The JSON in ``path``; ``ValueError`` naming the file if it cannot be read or parsed."""
     try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: unreadable JSON ({type(err).__name__}: {err})") from err
+
+
+class StoreLocked(RuntimeError):
+    """Another live process holds the store's lock."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@contextlib.contextmanager
+def lock_store(root: str | Path) -> Iterator[None]:
+    """Hold ``root/lock`` for the duration (one run per store).
+
+    An exclusive ``flock`` on the file, which the kernel releases when its holder dies, so a
+    lock left by a killed run (a dead pid in the file) is taken over. Raises
+    :class:`StoreLocked` naming the holder's pid if a live process holds it.
+    """
+    path = Path(root) / "lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            text = os.pread(fd, 64, 0).decode(errors="replace").strip()
+            holder = f"pid {text}" if text.isdigit() and _pid_alive(int(text)) else \
+                f"another process (lock file says {text!r})"
+            raise StoreLocked(f"{root} is in use by {holder}: one run per campaign store "
+                              f"(wait for it, or stop it; lock file {path})") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        os.fsync(fd)
+        try:
+            yield
+        finally:
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 class Store:
@@ -73,11 +125,15 @@ class Store:
         self.root = Path(root)
         if not (self.root / "tasks.json").is_file():
             raise ValueError(f"{self.root} is not a campaign folder (no tasks.json)")
-        meta = json.loads((self.root / "tasks.json").read_text())
-        if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+        meta = _read_json(self.root / "tasks.json")
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT \
+                or meta.get("version") != VERSION or not isinstance(meta.get("tasks"), list):
             raise ValueError(f"{self.root}/tasks.json: not a {FORMAT} v{VERSION} file")
         self.name: str = meta["name"]
-        self.tasks: list[Task] = [Task.from_dict(d) for d in meta["tasks"]]
+        try:
+            self.tasks: list[Task] = [Task.from_dict(d) for d in meta["tasks"]]
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"{self.root}/tasks.json: bad task entry: {err}") from err
 
     # -- creation ---------------------------------------------------------------------------
     @classmethod
@@ -95,17 +151,38 @@ class Store:
             kept = [t.to_dict() for t in old.tasks if t.id not in new_ids]
             tasks = kept + tasks  # tasks of an earlier spec version stay listed
         else:
-            (root / "spec.toml").write_text(spec.source)
+            write_text_atomic(root / "spec.toml", spec.source)
         write_json_atomic(index, {"format": FORMAT, "version": VERSION, "name": spec.name,
                                   "tasks": tasks})
         return cls(root)
 
     # -- reading ----------------------------------------------------------------------------
+    def _path(self, sub: str, task_id: str) -> Path:
+        return self.root / sub / f"{check_task_id(task_id)}.json"
+
     def _ids(self, sub: str) -> set[str]:
         return {p.stem for p in (self.root / sub).glob("*.json")}
 
+    def _readable(self) -> tuple[set[str], list[Path]]:
+        good, bad = set(), []
+        for p in sorted((self.root / "results").glob("*.json")):
+            try:
+                ok = isinstance(_read_json(p), dict)
+            except ValueError:
+                ok = False
+            if ok:
+                good.add(p.stem)
+            else:
+                bad.append(p)
+        return good, bad
+
     def done_ids(self) -> set[str]:
-        return self._ids("results")
+        """Ids whose result file holds a JSON object (unreadable files are not done)."""
+        return self._readable()[0]
+
+    def bad_results(self) -> list[Path]:
+        """Result files that are not a readable JSON object (truncated, corrupted)."""
+        return self._readable()[1]
 
     def failed_ids(self) -> set[str]:
         """Ids with a failure record and no result."""
@@ -117,14 +194,21 @@ class Store:
         return [t for t in self.tasks if t.id not in done and (ids is None or t.id in ids)]
 
     def result(self, task_id: str) -> dict:
-        return json.loads((self.root / "results" / f"{task_id}.json").read_text())
+        """The stored result; ``ValueError`` naming the file if it is unreadable."""
+        return _read_json(self._path("results", task_id))
 
     def failure(self, task_id: str) -> dict:
-        return json.loads((self.root / "failures" / f"{task_id}.json").read_text())
+        return _read_json(self._path("failures", task_id))
 
     def results(self, ids: set[str] | None = None) -> list[dict]:
-        """Every stored result (of ``ids``), in task order."""
-        done = self.done_ids()
+        """Every stored result (of ``ids``), in task order; ``ValueError`` naming any
+        unreadable result file (a report must not silently leave one out)."""
+        done, bad = self._readable()
+        bad = [p for p in bad if ids is None or p.stem in ids]
+        if bad:
+            raise ValueError(f"{bad[0]}: unreadable JSON result" + (
+                f" (and {len(bad) - 1} more: {', '.join(p.name for p in bad[1:4])})"
+                if len(bad) > 1 else "") + "; rerun the campaign to redo it")
         return [self.result(t.id) for t in self.tasks
                 if t.id in done and (ids is None or t.id in ids)]
 
@@ -134,15 +218,16 @@ class Store:
 
     # -- writing ----------------------------------------------------------------------------
     def write_result(self, task_id: str, result: dict) -> None:
-        write_json_atomic(self.root / "results" / f"{task_id}.json", result)
-        fail = self.root / "failures" / f"{task_id}.json"
+        write_json_atomic(self._path("results", task_id), result)
+        fail = self._path("failures", task_id)
         if fail.exists():
             fail.unlink()
 
     def write_failure(self, task_id: str, error: str, traceback: str, attempts: int = 1) -> None:
-        if (self.root / "results" / f"{task_id}.json").exists():
-            return
-        write_json_atomic(self.root / "failures" / f"{task_id}.json",
+        with contextlib.suppress(ValueError):
+            if isinstance(self.result(task_id), dict):
+                return  # a readable result is never shadowed
+        write_json_atomic(self._path("failures", task_id),
                           {"id": task_id, "error": error, "traceback": traceback,
                            "attempts": attempts})
 

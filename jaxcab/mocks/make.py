@@ -31,6 +31,7 @@ import dataclasses
 import jax
 import numpy as np
 
+from jaxcab._checks import is_int
 from jaxcab.cosmology import arcsec_per_kpc
 from jaxcab.imaging.cutouts import make_cutouts
 from jaxcab.imaging.grid import PixelGrid
@@ -50,7 +51,12 @@ from jaxcab.mocks.information import (
     reference_precision,
     snr_arc,
 )
-from jaxcab.mocks.lens_sampling import sample_lens_params
+from jaxcab.mocks.lens_sampling import (
+    EPL_SHEAR_PRIORS,
+    MULTIPOLE_PRIORS_PHYSICAL,
+    merge_priors,
+    sample_lens_params,
+)
 from jaxcab.mocks.mock import Mock, Truth
 from jaxcab.mocks.sources import draw_cosmos_sersic, draw_real_galaxy
 from jaxcab.mocks.subhalo import Z_LENS, Z_SOURCE, sample_subhalo
@@ -74,6 +80,39 @@ DEFAULTS = dict(
 )
 """Instrument and set-up defaults (HST-like, paper §3.1.3). ``quasar_flux`` (counts/s in
 the source plane) is this library's choice: the paper does not state it."""
+
+
+_INT_SETTINGS = ("n_pix", "cutout_size", "supersampling")
+
+
+def check_mock_options(case: str, overrides: dict, *, max_draws: int = 50) -> None:
+    """Raise ``ValueError``/``TypeError`` unless ``overrides`` are valid options of
+    :func:`make_mock` for ``case``: names of :data:`DEFAULTS` (positive finite numbers;
+    ``n_pix``, ``cutout_size``, ``supersampling`` integers >= 1) or of the lens priors of
+    that case, and ``max_draws`` an integer >= 1. Cheap (builds nothing): campaign specs call
+    it when they are read, not inside the workers."""
+    if not is_int(max_draws) or max_draws < 1:
+        raise ValueError(f"make_mock: max_draws must be an integer >= 1, got {max_draws!r}")
+    for key in set(overrides) & set(DEFAULTS):
+        v = overrides[key]
+        if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+            raise TypeError(f"make_mock: {key} must be a number, got {v!r}")
+        if key in _INT_SETTINGS and not (is_int(v) and v >= 1):
+            raise ValueError(f"make_mock: {key} must be an integer >= 1, got {v!r}")
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"make_mock: {key} must be finite and > 0, got {v!r}")
+    lens = {k: v for k, v in overrides.items() if k not in DEFAULTS}
+    lens_case = "baseline" if case == "subhalo" else case
+    if case not in CASES:
+        raise ValueError(f"case must be one of {CASES}, got {case!r}")
+    priors = dict(EPL_SHEAR_PRIORS)
+    if lens_case in ("multipoles", "multipoles_physical"):
+        priors.update(MULTIPOLE_PRIORS_PHYSICAL)
+    try:
+        merge_priors(priors, lens)
+    except ValueError as err:
+        raise ValueError(f"make_mock (case {case!r}): {err} (or one of {sorted(DEFAULTS)})") \
+            from err
 
 
 LENS_LIGHT_STREAM = 1108
@@ -245,6 +284,7 @@ def make_mock(
         raise ValueError(f"source must be 'real' or 'sersic', got {source!r}")
     if not (np.isfinite(p_min) and p_min > 0):
         raise ValueError(f"p_min must be finite and > 0, got {p_min!r}")
+    check_mock_options(case, overrides, max_draws=max_draws)
     settings = dict(DEFAULTS)
     lens_overrides = {k: v for k, v in overrides.items() if k not in DEFAULTS}
     settings.update({k: v for k, v in overrides.items() if k in DEFAULTS})
