@@ -157,3 +157,33 @@ def test_errors(tmp_path):
     with pytest.raises(ValueError, match="NFW"):
         import_coolest(bad)
     assert dataclasses.is_dataclass(import_coolest(path))
+
+
+def _with_value(content, key, value):
+    """The COOLEST dict with every parameter ``key``'s point estimate set to ``value``."""
+    def walk(obj):
+        if isinstance(obj, dict):
+            for k, v in obj.items():
+                if k == key and isinstance(v, dict) and "point_estimate" in v:
+                    v["point_estimate"]["value"] = value
+                walk(v)
+        elif isinstance(obj, list):
+            for v in obj:
+                walk(v)
+    walk(content)
+    return content
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("gamma_ext", -0.1, "not a readable COOLEST file"),
+    ("n_max", 1e9, r"n_max must be an integer in \[0, 100\]"),
+    ("n_max", 4.5, "n_max must be an integer"),
+    ("n_max", -1, "n_max must be an integer|not a readable"),
+])
+def test_absurd_values_are_refused(tmp_path, key, value, match):
+    path = export_coolest(tmp_path / "fit.json", _fit(), z_lens=0.5, z_source=2.0)
+    assert [p.name for p in tmp_path.iterdir()] == ["fit.json"]  # atomic: no temporary left
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(_with_value(json.loads(path.read_text()), key, value)))
+    with pytest.raises(ValueError, match=match):
+        import_coolest(bad)

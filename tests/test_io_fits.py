@@ -114,6 +114,12 @@ def test_broken_files(mock, tmp_path, edit, kwargs, match):
 
 
 def test_write_checks(tmp_path):
+    write_fits_image(tmp_path / "b.fits", np.zeros(GRID.shape), GRID, exposure_time=1.0)
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        write_fits_image(tmp_path / "b.fits", np.zeros(GRID.shape), GRID, exposure_time=1.0)
+    write_fits_image(tmp_path / "b.fits", np.ones(GRID.shape), GRID, exposure_time=1.0,
+                     overwrite=True)
+    assert [p.name for p in tmp_path.iterdir()] == ["b.fits"]  # atomic: no temporary left
     with pytest.raises(ValueError, match="grid"):
         write_fits_image(tmp_path / "a.fits", np.zeros((3, 3)), GRID, exposure_time=1.0)
     with pytest.raises(ValueError, match="exposure_time"):
@@ -214,6 +220,8 @@ def test_observation_reading_options(rng, tmp_path):
         (lambda h: None, {"x_images": [0.0] * 4}, "both x_images"),
         (lambda h: None, {"units": "Jy"}, "units must be"),
         (lambda h: h["SCI"].header.update(ZLENS=3.0), {}, "below z_source"),
+        (lambda h: h["SCI"].header.update(SUPERSAM=0), {}, "SUPERSAM must be an integer >= 1"),
+        (lambda h: h["SCI"].header.update(SUPERSAM=2.5), {}, "SUPERSAM must be an integer"),
     ],
 )
 def test_broken_observation_files(rng, tmp_path, edit, kwargs, match):

@@ -159,3 +159,34 @@ def test_suite_specs():
     assert dict(hs[0].overrides) == {"cutout_size": 50}
     with pytest.raises(ValueError):
         suite_specs("paper27", n=3)
+
+
+def _resave(path, out, **changes):
+    with np.load(path, allow_pickle=False) as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays.update(changes)
+    np.savez_compressed(out, **arrays)
+    return out
+
+
+def test_load_refuses_wrong_shapes_and_non_finite_data(tmp_path, baseline):
+    path = baseline.save(tmp_path / "m.npz")
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # atomic save
+    data = np.load(path)["data"]
+    bad = _resave(path, tmp_path / "shape.npz", data=data[:-1])
+    with pytest.raises(ValueError, match=r"data has shape \(89, 90\), the frame needs"):
+        Mock.load(bad)
+    bad = _resave(path, tmp_path / "nan.npz", data=np.full_like(data, np.nan))
+    with pytest.raises(ValueError, match=f"data has {data.size} non-finite"):
+        Mock.load(bad)
+    bad = _resave(path, tmp_path / "truth.npz", **{"truth.x_images": np.zeros(5)})
+    with pytest.raises(ValueError, match=r"truth x_images has shape \(5,\)"):
+        Mock.load(bad)
+    assert np.array_equal(Mock.load(path).data, baseline.data)
+
+
+def test_bad_options_raise_before_any_work():
+    with pytest.raises(ValueError, match="max_draws"):
+        make_mock("baseline", None, 400.0, max_draws=0)
+    with pytest.raises(ValueError, match="quasar_flux"):
+        make_mock("baseline", None, 400.0, quasar_flux=-1.0)

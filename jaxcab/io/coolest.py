@@ -45,6 +45,8 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcab._atomic import atomic_path
+
 _DEG = 180.0 / np.pi
 
 
@@ -239,7 +241,9 @@ def export_coolest(
     path = Path(path).resolve()
     stem = path.with_suffix("") if path.suffix.lower() == ".json" else path
     stem.parent.mkdir(parents=True, exist_ok=True)
-    JSONSerializer(str(stem), obj=coolest, check_external_files=False).dump_simple()
+    with atomic_path(stem.with_suffix(".json")) as tmp:  # whole file or none
+        JSONSerializer(str(tmp.with_suffix("")), obj=coolest,
+                       check_external_files=False).dump_simple()
     return stem.with_suffix(".json")
 
 
@@ -289,6 +293,18 @@ def _need(vals: dict, names, what: str) -> None:
         raise ValueError(f"COOLEST {what} lacks point estimates for {missing}")
 
 
+def _order(n_max) -> int:
+    """A shapelet order from a file: an integral number in [0, N_MAX_LIMIT], else ValueError."""
+    from jaxcab.light.shapelets import N_MAX_LIMIT
+
+    ok = isinstance(n_max, int | float) and not isinstance(n_max, bool) \
+        and float(n_max).is_integer() and 0 <= n_max <= N_MAX_LIMIT
+    if not ok:
+        raise ValueError(f"COOLEST Shapelets n_max must be an integer in [0, {N_MAX_LIMIT}], "
+                         f"got {n_max!r}")
+    return int(n_max)
+
+
 def import_coolest(path: str | Path) -> CoolestModel:
     """Read a COOLEST JSON file into jaxcab models (see the module docstring); profiles
     jaxcab has no counterpart for raise ``ValueError`` naming them."""
@@ -309,8 +325,9 @@ def import_coolest(path: str | Path) -> CoolestModel:
     try:
         c = JSONSerializer(str(stem), check_external_files=False).load_simple(
             str(path), validate=False)
-    except (KeyError, TypeError, ValueError, AttributeError) as err:
-        raise ValueError(f"{path} is not a readable COOLEST file ({err})") from err
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+        raise ValueError(f"{path} is not a readable COOLEST file ({type(err).__name__}: "
+                         f"{err})") from err
 
     lenses, src_light, ll_light, ps, z_lens, z_source = [], [], [], None, None, None
     mass_vals, shear_vals, sersic_vals, shp_vals, ll_vals = None, None, None, None, []
@@ -350,6 +367,7 @@ def import_coolest(path: str | Path) -> CoolestModel:
                     ll_vals.append(v)
             elif prof.type == "Shapelets":
                 _need(v, ("n_max", "beta", "center_x", "center_y"), "Shapelets")
+                v["n_max"] = _order(v["n_max"])
                 amps = (None if v["amps"] is None or len(v["amps"]) == 0
                         else jnp.asarray(v["amps"], jnp.float64))
                 src_light.append(Shapelets(int(v["n_max"]), v["beta"], v["center_x"],

@@ -34,6 +34,7 @@ import numpy as np
 from astropy.io import fits
 from astropy.wcs import WCS
 
+from jaxcab._atomic import atomic_path
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.pixel_psf import PixelPSF
 
@@ -280,7 +281,11 @@ def write_fits_image(
         hdus.append(
             fits.ImageHDU(kernel, fits.Header({"PSFSUPER": psf.supersampling_factor}), name="PSF")
         )
-    fits.HDUList(hdus).writeto(path, overwrite=overwrite)
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} already exists (pass overwrite=True to replace it)")
+    with atomic_path(path) as tmp:  # a killed write leaves no half file
+        fits.HDUList(hdus).writeto(tmp)
 
 
 # ------------------------------------------------------------------------------- observations
@@ -408,7 +413,12 @@ def read_observation(
         cutouts = tuple(Cutout(int(r), int(c), int(h), int(w)) for r, c, h, w in zip(
             *(cutouts_table[k] for k in ("ROW0", "COL0", "NY", "NX")), strict=True))
     if supersampling is None:
-        supersampling = int(_keyword((sci_header, primary), "SUPERSAM") or 1)
+        supersampling = _keyword((sci_header, primary), "SUPERSAM")
+        supersampling = 1 if supersampling is None else supersampling
+        if isinstance(supersampling, bool) or not isinstance(supersampling, int) \
+                or supersampling < 1:
+            raise ValueError(f"{path}: header SUPERSAM must be an integer >= 1, got "
+                             f"{supersampling!r}")
     z_lens = z_lens if z_lens is not None else _keyword((sci_header, primary), "ZLENS")
     z_source = z_source if z_source is not None else _keyword((sci_header, primary), "ZSOURCE")
     return make_observation(

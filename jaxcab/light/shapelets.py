@@ -57,6 +57,11 @@ def hermite_functions(
     return jnp.stack(_hermite_list(jnp.asarray(u, dtype=jnp.float64), n_max))
 
 
+N_MAX_LIMIT = 100
+"""Largest shapelet order accepted (5151 basis functions; the paper uses 5 to 12): a larger
+one, from a crafted file say, would allocate without bound."""
+
+
 def _optional_float(value):
     return None if value is None else as_float(value)
 
@@ -64,11 +69,12 @@ def _optional_float(value):
 class Shapelets(LightProfile):
     """A set of Cartesian shapelets up to order ``n_max`` (lenstronomy ``SHAPELETS``).
 
-    Fields: ``n_max`` (static int >= 0), ``beta`` (arcsec, > 0; the Gaussian scale),
-    ``center_x``, ``center_y`` (arcsec), ``coefficients`` (shape ``(n_basis,)``, flux / arcsec²,
-    in the order of :func:`shapelet_orders`; may be None for a profile whose amplitudes are to
-    be solved for: ``basis`` works, ``surface_brightness`` raises until ``with_amplitudes``).
-    The coefficients are the linear amplitudes (``n_linear = n_basis``).
+    Fields: ``n_max`` (static int in [0, :data:`N_MAX_LIMIT`]), ``beta`` (arcsec, > 0; the
+    Gaussian scale), ``center_x``, ``center_y`` (arcsec), ``coefficients`` (shape
+    ``(n_basis,)``, flux / arcsec², in the order of :func:`shapelet_orders`; may be None for
+    a profile whose amplitudes are to be solved for: ``basis`` works, ``surface_brightness``
+    raises until ``with_amplitudes``). The coefficients are the linear amplitudes
+    (``n_linear = n_basis``).
     """
 
     n_max: int = eqx.field(static=True)
@@ -82,8 +88,9 @@ class Shapelets(LightProfile):
     def __check_init__(self):
         if not is_int(self.n_max):
             raise ValueError(f"Shapelets.n_max must be an int >= 0, got {self.n_max!r}")
-        if self.n_max < 0:
-            raise ValueError(f"Shapelets.n_max must be an int >= 0, got {self.n_max!r}")
+        if not 0 <= self.n_max <= N_MAX_LIMIT:
+            raise ValueError(f"Shapelets.n_max must be an int in [0, {N_MAX_LIMIT}], got "
+                             f"{self.n_max!r}")
         check_range("beta", self.beta, 0.0, lo_open=True, owner="Shapelets")
         check_range("center_x", self.center_x, owner="Shapelets")
         check_range("center_y", self.center_y, owner="Shapelets")

@@ -2,7 +2,9 @@
 
 A mock is saved as one ``.npz`` file (numpy arrays) holding a JSON metadata string (format
 version, instrument, cutouts, truth parameters). Loading what was saved gives identical
-arrays; a corrupt, truncated or foreign file raises ``ValueError``.
+arrays; a corrupt, truncated or foreign file, or one whose arrays have the wrong shapes or
+non-finite values, raises ``ValueError``. Saving is atomic (:mod:`jaxcab._atomic`): a killed
+save leaves the old file or the new one, never half of one.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxcab._atomic import atomic_path
 from jaxcab.imaging.cutouts import Cutout
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, add_noise
@@ -42,6 +45,8 @@ _TRUTH_ARRAYS = (
     "p_tot",
 )
 _IMAGE_ARRAYS = ("data", "model", "arc_model", "point_source_model", "noise_map")
+_TRUTH_SHAPES = {"beta": (2,), "log_flux_ratios": (6,), "observed_log_flux_ratios": (6,)}
+"""Truth arrays not of shape (4,) (one value per image)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -174,7 +179,7 @@ class Mock:
             arrays["psf.kernel"] = np.asarray(self.psf.kernel)
         arrays["metadata"] = np.array(json.dumps(self._metadata()))
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as fh:
+        with atomic_path(path) as tmp, open(tmp, "xb") as fh:
             np.savez_compressed(fh, **arrays)
         return path
 
@@ -183,9 +188,11 @@ class Mock:
         """Read a mock written by :meth:`save`; ``ValueError`` for a corrupt or foreign file."""
         arrays, meta = read_npz_json(path, "mock", FORMAT, FORMAT_VERSION)
         try:
-            return cls._from_parts(arrays, meta)
+            mock = cls._from_parts(arrays, meta)
         except (KeyError, TypeError) as err:
             raise ValueError(f"{path} is missing mock content ({err})") from err
+        _check_loaded(mock, path)
+        return mock
 
     @classmethod
     def _from_parts(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Mock:
@@ -218,6 +225,27 @@ class Mock:
             snr_arc=float(meta["snr_arc"]),
             settings=meta["settings"],
         )
+
+
+def _check_loaded(mock: Mock, path) -> None:
+    """``ValueError`` unless the images are (ny, nx) of the frame and finite, and the truth
+    arrays have one value per image (4) or their own shape (:data:`_TRUTH_SHAPES`)."""
+    shape = (mock.frame.ny, mock.frame.nx)
+    for k in _IMAGE_ARRAYS:
+        a = np.asarray(getattr(mock, k))
+        if a.shape != shape:
+            raise ValueError(f"{path}: mock {k} has shape {a.shape}, the frame needs {shape}")
+        if not np.all(np.isfinite(a)):
+            bad = int(np.sum(~np.isfinite(a)))
+            raise ValueError(f"{path}: mock {k} has {bad} non-finite value(s) of {a.size}")
+    arrays = {k: getattr(mock.truth, k) for k in _TRUTH_ARRAYS}
+    arrays.update({f"curved_arc.{k}": v for k, v in mock.truth.curved_arc._asdict().items()})
+    for k, v in arrays.items():
+        want = _TRUTH_SHAPES.get(k, (4,))
+        if np.shape(v) != want:
+            raise ValueError(f"{path}: truth {k} has shape {np.shape(v)}, expected {want}")
+    if len(mock.cutouts) != 4:
+        raise ValueError(f"{path}: a mock has 4 cutouts, got {len(mock.cutouts)}")
 
 
 def _psf_metadata(psf) -> dict[str, Any]:
