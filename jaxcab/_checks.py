@@ -6,16 +6,65 @@ and are left alone, so a model rebuilt by a transform is never re-validated.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 
 def as_float(value) -> jax.Array:
-    """Converter for model fields: a float64 JAX array (tracers pass through)."""
+    """Converter for model fields: a float64 JAX array (tracers pass through).
+
+    Raises ``TypeError`` for strings, booleans and complex or non-numeric arrays (``'1.5'``
+    and ``True`` are not numbers here).
+    """
     if isinstance(value, jax.core.Tracer):
         return value
+    if isinstance(value, str | bytes | bool | np.bool_):
+        raise TypeError(f"expected a real number or array, got {type(value).__name__} {value!r}")
+    kind = np.asarray(value).dtype.kind if not isinstance(value, jax.Array) else value.dtype.kind
+    if kind not in "iuf":
+        raise TypeError(
+            f"expected a real number or array (int or float), got dtype kind {kind!r}: {value!r}"
+        )
     return jnp.asarray(value, dtype=jnp.float64)
+
+
+def check_field_shapes(module, owner: str) -> None:
+    """Raise ``ValueError`` unless the concrete array fields of ``module`` share one shape.
+
+    All scalars is the usual case; a batch (every field with the same shape, as built by
+    ``NFW.from_m200`` or ``CurvedArcSIS.from_lens`` with arrays) is allowed deliberately.
+    A mix (``theta_E=[1, 2]`` with scalar others) is refused. Traced fields are skipped.
+    """
+    shapes = {}
+    for f in dataclasses.fields(module):
+        if f.metadata.get("static", False):
+            continue
+        v = getattr(module, f.name, None)
+        if isinstance(v, jax.Array) and is_concrete(v):
+            shapes[f.name] = tuple(v.shape)
+    if len(set(shapes.values())) > 1:
+        listed = ", ".join(f"{k} {s}" for k, s in shapes.items())
+        raise ValueError(
+            f"{owner}: parameters must all be scalars (or all share one batch shape), got "
+            f"{listed}"
+        )
+
+
+def not_centre(r2: jax.Array, tiny: float = 0.0) -> jax.Array:
+    """Mask ``r2 > tiny`` for the double-``where`` at a profile centre, True for NaN.
+
+    ``r2 > 0`` is False for NaN, which would take a NaN coordinate for the centre and return
+    a finite value; with this mask a NaN coordinate propagates to a NaN result.
+    """
+    return ~(r2 <= tiny)
+
+
+def nan_unless(valid: jax.Array, *values: jax.Array) -> tuple[jax.Array, ...]:
+    """``values`` where ``valid`` holds, NaN elsewhere (parameter domains under ``jit``)."""
+    return tuple(jnp.where(valid, v, jnp.nan) for v in values)
 
 
 def is_concrete(value) -> bool:

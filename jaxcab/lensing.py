@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from jaxcab._checks import not_centre
 from jaxcab.mass.base import LensProfile, _broadcast, _hessian_by_autodiff
 
 Coord = Float[ArrayLike, "*shape"]
@@ -104,7 +105,7 @@ def _cab_point(lens: LensProfile, p: Array, c: Array) -> Array:
     grad = jax.jacfwd(_kappa_gamma, argnums=1)(lens, p)  # (3, 2): d[kappa, g1, g2]/d(x, y)
     kappa, g1, g2 = kg[0], kg[1], kg[2]
     g_sq = g1**2 + g2**2
-    ok = g_sq > 0.0
+    ok = not_centre(g_sq)  # NaN (a NaN point or lens) propagates to every output
     g1s = jnp.where(ok, g1, 1.0)
     g2s = jnp.where(ok, g2, 0.0)
     gsq_s = jnp.where(ok, g_sq, 1.0)

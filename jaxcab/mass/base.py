@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from jaxcab._checks import check_field_shapes
+
 
 def _broadcast(x: ArrayLike, y: ArrayLike) -> tuple[Array, Array]:
     x = jnp.asarray(x, dtype=jnp.float64)
@@ -53,7 +55,14 @@ def _hessian_jit(lens: LensProfile, x: Array, y: Array):
 
 
 class LensProfile(eqx.Module):
-    """Abstract lens. Subclasses are final modules; their fields are the parameters."""
+    """Abstract lens. Subclasses are final modules; their fields are the parameters.
+
+    Concrete parameter fields must all be scalars, or all share one batch shape
+    (``ValueError`` otherwise); equinox runs this check for every subclass.
+    """
+
+    def __check_init__(self):
+        check_field_shapes(self, type(self).__name__)
 
     @abc.abstractmethod
     def deflection(

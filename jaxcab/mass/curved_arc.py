@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxcab._checks import as_float, check_range, is_concrete
+from jaxcab._checks import as_float, check_range, is_concrete, not_centre
 from jaxcab.lensing import curved_arc_quantities
 from jaxcab.mass.base import LensProfile, _broadcast
 from jaxcab.mass.sie import _rotate, _unrotate, sie_deflection_rotated
@@ -127,7 +127,7 @@ class CurvedArcSIS(LensProfile):
 
     def _alpha_sis(self, dx, dy):
         r2 = dx**2 + dy**2
-        ok = r2 > 0.0
+        ok = not_centre(r2)
         r = jnp.sqrt(jnp.where(ok, r2, 1.0))
         te = _theta_e_sis(self)
         return jnp.where(ok, te * dx / r, 0.0), jnp.where(ok, te * dy / r, 0.0)

@@ -37,11 +37,15 @@ from jax import lax
 from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxcab._checks import as_float, check_range
+from jaxcab._checks import as_float, check_range, nan_unless, not_centre
 from jaxcab.mass.base import LensProfile, _broadcast
 
 N_TERMS = 108
 """Number of terms of the hypergeometric series (see the module docstring)."""
+
+Q_MIN = 0.2
+"""Smallest axis ratio accepted at construction: below it the fixed series is off (11% at
+q = 0.01), so ``EPL(q=0.1)`` raises ``ValueError``."""
 
 _UNROLL = 8  # scan unroll of the Clenshaw recurrence (4..27 within ~20% on CPU; measured)
 
@@ -77,7 +81,7 @@ def _alpha_major_series(x1, x2, theta_E, t, q, n_terms: int = N_TERMS):
     """Deflection in the major-axis frame by the truncated series (plain autodiff)."""
     qx = q * x1
     R2 = qx * qx + x2 * x2
-    ok = R2 > 0.0
+    ok = not_centre(R2)  # NaN coordinates propagate (not taken for the centre)
     R2s = jnp.where(ok, R2, 1.0)
     cos2 = (qx * qx - x2 * x2) / R2s
     sin2 = 2.0 * qx * x2 / R2s
@@ -91,7 +95,7 @@ def _alpha_major_series(x1, x2, theta_E, t, q, n_terms: int = N_TERMS):
 def _kappa_major(x1, x2, theta_E, t, q):
     """(kappa, ok) in the major-axis frame; kappa is a finite placeholder where not ok (centre)."""
     R2 = (q * x1) ** 2 + x2**2
-    ok = R2 > 0.0
+    ok = not_centre(R2)
     R2s = jnp.where(ok, R2, 1.0)
     kappa = 0.5 * (2.0 - t) * jnp.exp(t * _power_ratio(theta_E, q, R2s))
     return kappa, ok
@@ -159,13 +163,17 @@ class EPL(LensProfile):
     - ``theta_E``: Einstein radius (arcsec, > 0), lenstronomy's convention;
     - ``t``: slope of the convergence, kappa ∝ R^-t, in (0, 2); t = 1 is the SIE;
       lenstronomy's ``gamma`` is t + 1;
-    - ``q``: axis ratio minor/major, in (0, 1]; the series is converged to float64
-      precision for q >= 0.2 (see :data:`N_TERMS`);
+    - ``q``: axis ratio minor/major, in [0.2, 1] (:data:`Q_MIN`), where the series is
+      converged to float64 precision (see :data:`N_TERMS`);
     - ``phi``: position angle of the major axis (rad, counter-clockwise from +x);
     - ``center_x``, ``center_y``: centre (arcsec).
 
     Exactly at the centre the deflection, potential and Hessian are set to 0 and the
-    convergence to +inf; values and gradients stay finite there (double ``where``).
+    convergence to +inf; values and gradients stay finite there (double ``where``). NaN
+    coordinates give NaN. Under ``jit`` (traced fields, not validated) theta_E <= 0, t outside
+    (0, 2) or q <= 0 give NaN; 0 < q < 0.2 is evaluated, less accurately; q > 1 is the
+    analytic continuation of the series, which is exactly the ellipse of axis ratio 1/q
+    turned by 90 degrees (a test checks it).
     """
 
     theta_E: float = eqx.field(converter=as_float)
@@ -178,10 +186,15 @@ class EPL(LensProfile):
     def __check_init__(self):
         check_range("theta_E", self.theta_E, 0.0, lo_open=True, owner="EPL")
         check_range("t", self.t, 0.0, 2.0, lo_open=True, hi_open=True, owner="EPL")
-        check_range("q", self.q, 0.0, 1.0, lo_open=True, owner="EPL")
+        check_range("q", self.q, Q_MIN, 1.0, owner="EPL")
         check_range("phi", self.phi, owner="EPL")
         check_range("center_x", self.center_x, owner="EPL")
         check_range("center_y", self.center_y, owner="EPL")
+
+    def _params(self):
+        """(theta_E, t, q), NaN outside their domain (the check for traced fields)."""
+        valid = (self.theta_E > 0.0) & (self.t > 0.0) & (self.t < 2.0) & (self.q > 0.0)
+        return nan_unless(valid, self.theta_E, self.t, self.q)
 
     def _to_major(self, x, y):
         x, y = _broadcast(x, y)
@@ -194,7 +207,7 @@ class EPL(LensProfile):
     ) -> tuple[Float[Array, "*shape"], Float[Array, "*shape"]]:
         """Deflection (alpha_x, alpha_y) in arcsec at image-plane points (arcsec)."""
         c, s, x1, x2 = self._to_major(x, y)
-        a1, a2 = _alpha_major(x1, x2, self.theta_E, self.t, self.q)
+        a1, a2 = _alpha_major(x1, x2, *self._params())
         return c * a1 - s * a2, s * a1 + c * a2
 
     def potential(
@@ -202,13 +215,13 @@ class EPL(LensProfile):
     ) -> Float[Array, "*shape"]:
         """Lensing potential psi = (x1 alpha_1 + x2 alpha_2) / (2 - t) (arcsec², T&M Eq. 15)."""
         _, _, x1, x2 = self._to_major(x, y)
-        a1, a2 = _alpha_major(x1, x2, self.theta_E, self.t, self.q)
-        return (x1 * a1 + x2 * a2) / (2.0 - self.t)
+        a1, a2 = _alpha_major(x1, x2, *self._params())
+        return (x1 * a1 + x2 * a2) / (2.0 - self._params()[1])
 
     def convergence(
         self, x: Float[ArrayLike, "*shape"], y: Float[ArrayLike, "*shape"]
     ) -> Float[Array, "*shape"]:
         """Convergence kappa (closed form); +inf exactly at the centre."""
         _, _, x1, x2 = self._to_major(x, y)
-        kappa, ok = _kappa_major(x1, x2, self.theta_E, self.t, self.q)
+        kappa, ok = _kappa_major(x1, x2, *self._params())
         return jnp.where(ok, kappa, jnp.inf)

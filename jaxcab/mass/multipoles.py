@@ -37,7 +37,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxcab._checks import as_float, check_range
+from jaxcab._checks import as_float, check_range, nan_unless, not_centre
 from jaxcab.mass.base import LensProfile, _broadcast
 
 ALLOWED_M = (1, 3, 4)
@@ -166,7 +166,9 @@ class EllipticalMultipole(LensProfile):
 
     At phi = 0 it equals lenstronomy 1.14.2's ``MULTIPOLE_ELL`` with ``a_m -> a_m theta_E``,
     ``r_E -> theta_E`` (constant deflection included). Radii below 1e-6 arcsec are floored in
-    ln r and R, so values and gradients are finite at the centre.
+    ln r and R, so values and gradients are finite at the centre. NaN coordinates give NaN;
+    under ``jit`` (traced, unvalidated fields) q <= 0 or theta_E <= 0 give NaN (q > 1 is the
+    analytic continuation of the formulas).
     """
 
     m: int = eqx.field(static=True, converter=_as_order)
@@ -195,10 +197,11 @@ class EllipticalMultipole(LensProfile):
         x, y = _broadcast(x, y)
         dx, dy = x - self.center_x, y - self.center_y
         c, s = jnp.cos(self.phi), jnp.sin(self.phi)
-        x1 = c * dx + s * dy
-        x2 = -s * dx + c * dy
+        # traced fields are not validated: q <= 0 or theta_E <= 0 make every output NaN
+        x1, x2 = nan_unless((self.q > 0.0) & (self.theta_E > 0.0), c * dx + s * dy,
+                            -s * dx + c * dy)
         r2 = x1 * x1 + x2 * x2
-        ok = r2 > 0.0
+        ok = not_centre(r2)  # NaN coordinates propagate
         return x1, x2, jnp.where(ok, x1, 1.0), jnp.where(ok, x2, 0.0), r2
 
     def _unit_deflection(self, x1s, x2s, r2):
@@ -248,7 +251,7 @@ class EllipticalMultipole(LensProfile):
         """
         x1, x2, x1s, x2s, r2 = self._frame(x, y)
         q, m = self.q, self.m
-        ok = r2 > 0.0
+        ok = not_centre(r2)
         r = jnp.sqrt(jnp.where(ok, r2, 1.0))
         d = jnp.sqrt(q * q * x1s * x1s + x2s * x2s)
         zeta = (q * x1s + 1j * x2s) / d

@@ -33,7 +33,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab import cosmology as _cosmology
-from jaxcab._checks import as_float, check_range
+from jaxcab._checks import as_float, check_range, nan_unless, not_centre
 from jaxcab.mass.base import LensProfile, _broadcast
 
 Coord = Float[ArrayLike, "*shape"]
@@ -116,7 +116,8 @@ class NFW(LensProfile):
     Fields: ``R_s`` (scale radius, arcsec, > 0), ``alpha_Rs`` (deflection at r = R_s, arcsec,
     >= 0), ``center_x``, ``center_y`` (arcsec). Build it from a physical halo with
     :meth:`NFW.from_m200`. See the module docstring for the formulas and the treatment of
-    x = r / R_s = 1 and of the centre.
+    x = r / R_s = 1 and of the centre. NaN coordinates give NaN; under ``jit`` (traced,
+    unvalidated fields) R_s <= 0 gives NaN.
     """
 
     R_s: float = eqx.field(converter=as_float)
@@ -133,8 +134,9 @@ class NFW(LensProfile):
     def _x2(self, x, y):
         x, y = _broadcast(x, y)
         dx, dy = x - self.center_x, y - self.center_y
-        x2 = (dx**2 + dy**2) / self.R_s**2
-        ok = x2 > _X2_TINY
+        (r_s,) = nan_unless(self.R_s > 0.0, self.R_s)  # traced fields: NaN, not a value
+        x2 = (dx**2 + dy**2) / r_s**2
+        ok = not_centre(x2, _X2_TINY)  # NaN coordinates propagate
         return dx, dy, jnp.where(ok, x2, 1.0), ok
 
     def deflection(self, x: Coord, y: Coord) -> tuple[Field, Field]:

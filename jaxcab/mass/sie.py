@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxcab._checks import as_float, check_range
+from jaxcab._checks import as_float, check_range, nan_unless, not_centre
 from jaxcab.mass.base import LensProfile, _broadcast
 
 # |s| below which atan(sqrt(s) z)/sqrt(s) is replaced by its series: at |s z²| <= 1e-3 six
@@ -91,7 +91,7 @@ def sie_deflection_rotated(x1: Array, x2: Array, b: Array, q2: Array) -> tuple[A
 @jax.custom_jvp
 def _sie_rotated(x1, x2, b, q2):
     psi2 = q2 * x1**2 + x2**2
-    ok = psi2 > 0.0
+    ok = not_centre(psi2)
     psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
     z1 = jnp.where(ok, x1 / psi, 0.0)
     z2 = jnp.where(ok, x2 / psi, 0.0)
@@ -104,7 +104,7 @@ def _sie_deflection_rotated_jvp(primals, tangents):
     x1, x2, b, q2 = primals
     dx1, dx2, db, dq2 = tangents
     psi2 = q2 * x1**2 + x2**2
-    ok = psi2 > 0.0
+    ok = not_centre(psi2)
     psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
     z1 = jnp.where(ok, x1 / psi, 0.0)
     z2 = jnp.where(ok, x2 / psi, 0.0)
@@ -140,6 +140,8 @@ class SIE(LensProfile):
     (major-axis position angle, rad, CCW from +x), ``center_x``, ``center_y`` (arcsec).
     Same theta_E convention as lenstronomy ``SIE``/``EPL`` (gamma = 2). Exact at q = 1 (SIS).
     The potential is ``psi = (theta - centre) . alpha`` (isothermal, zero at the centre).
+    NaN coordinates give NaN; under ``jit`` (traced, unvalidated fields) theta_E <= 0 or
+    q <= 0 give NaN (q > 1 is the ellipse of axis ratio 1/q turned by 90 degrees).
     """
 
     theta_E: float = eqx.field(converter=as_float)
@@ -155,22 +157,30 @@ class SIE(LensProfile):
         check_range("center_x", self.center_x, owner="SIE")
         check_range("center_y", self.center_y, owner="SIE")
 
+    def _params(self):
+        """(theta_E, q), NaN unless theta_E > 0 and q > 0 (traced fields are unchecked)."""
+        valid = (self.theta_E > 0.0) & (self.q > 0.0)
+        return nan_unless(valid, self.theta_E, self.q)
+
     def _local(self, x, y):
         x, y = _broadcast(x, y)
         return _rotate(x - self.center_x, y - self.center_y, self.phi)
 
     def deflection(self, x: Coord, y: Coord) -> tuple[Field, Field]:
         x1, x2 = self._local(x, y)
-        a1, a2 = sie_deflection_rotated(x1, x2, self.theta_E * jnp.sqrt(self.q), self.q**2)
+        theta_e, q = self._params()
+        a1, a2 = sie_deflection_rotated(x1, x2, theta_e * jnp.sqrt(q), q**2)
         return _unrotate(a1, a2, self.phi)
 
     def potential(self, x: Coord, y: Coord) -> Field:
         x1, x2 = self._local(x, y)
-        a1, a2 = sie_deflection_rotated(x1, x2, self.theta_E * jnp.sqrt(self.q), self.q**2)
+        theta_e, q = self._params()
+        a1, a2 = sie_deflection_rotated(x1, x2, theta_e * jnp.sqrt(q), q**2)
         return x1 * a1 + x2 * a2
 
     def convergence(self, x: Coord, y: Coord) -> Field:
         x1, x2 = self._local(x, y)
-        r2 = self.q * x1**2 + x2**2 / self.q
-        ok = r2 > 0.0
-        return jnp.where(ok, 0.5 * self.theta_E / jnp.sqrt(jnp.where(ok, r2, 1.0)), jnp.inf)
+        theta_e, q = self._params()
+        r2 = q * x1**2 + x2**2 / q
+        ok = not_centre(r2)
+        return jnp.where(ok, 0.5 * theta_e / jnp.sqrt(jnp.where(ok, r2, 1.0)), jnp.inf)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from jaxcab._checks import as_float, check_range
+from jaxcab._checks import as_float, check_range, not_centre
 from jaxcab.mass.base import LensProfile, _broadcast
 
 
@@ -30,7 +30,7 @@ class SIS(LensProfile):
         x, y = _broadcast(x, y)
         dx, dy = x - self.center_x, y - self.center_y
         r2 = dx**2 + dy**2
-        ok = r2 > 0.0
+        ok = not_centre(r2)
         r = jnp.sqrt(jnp.where(ok, r2, 1.0))
         return dx, dy, r, ok
 
