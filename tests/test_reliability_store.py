@@ -34,6 +34,16 @@ seed = 0
 """
 
 
+@pytest.fixture(scope="module")
+def client():
+    """One in-process Dask client (threads) for the module: these tests are of the store."""
+    from dask.distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as c:
+        yield c
+
+
 def quick_task(task: dict) -> dict:
     return {"id": task["id"], "value": float(task["mock"]["seed"]), "timings": {"total_s": 0.0}}
 
@@ -96,7 +106,7 @@ def test_crafted_task_ids_cannot_leave_the_store(tmp_path):
         Store(tmp_path / "c")
 
 
-def test_unreadable_results_are_rerun_and_named(tmp_path, capsys):
+def test_unreadable_results_are_rerun_and_named(tmp_path, capsys, client):
     spec = parse_spec(SPEC)
     out = tmp_path / "c"
     ids = [t.id for t in spec.tasks]
@@ -111,7 +121,7 @@ def test_unreadable_results_are_rerun_and_named(tmp_path, capsys):
         store.result(ids[1])
     with pytest.raises(ValueError, match=f"{ids[1]}.json: unreadable JSON result .and 1 more"):
         write_report(out)  # the report names the bad file
-    s = run_campaign(spec, out, n_workers=1, task_fn=quick_task, progress=True)
+    s = run_campaign(spec, out, client=client, task_fn=quick_task, progress=True)
     assert sorted(s.bad_results) == sorted(f"{i}.json" for i in ids[1:])
     assert s.done == 2 and s.skipped == 1
     assert f"UNREADABLE result {ids[1]}.json" in capsys.readouterr().out
@@ -143,16 +153,20 @@ def test_atomic_writes_have_normal_modes_and_leave_no_temporaries(tmp_path):
                                                                             target]
 
 
+# another run holding the lock, by the same protocol as lock_store (flock + pid), without
+# importing jaxcab (fast)
 _HOLD = """
-import sys, time
-from jaxcab.campaign.store import lock_store
-with lock_store(sys.argv[1]):
-    print("held", flush=True)
-    time.sleep(60)
+import fcntl, os, sys, time
+fd = os.open(os.path.join(sys.argv[1], "lock"), os.O_RDWR | os.O_CREAT, 0o644)
+fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+os.ftruncate(fd, 0)
+os.pwrite(fd, str(os.getpid()).encode(), 0)
+print("held", flush=True)
+time.sleep(60)
 """
 
 
-def test_one_run_per_store_and_stale_locks_are_taken_over(tmp_path):
+def test_one_run_per_store_and_stale_locks_are_taken_over(tmp_path, client):
     spec = parse_spec(SPEC)
     out = tmp_path / "c"
     Store.create(out, spec)
@@ -161,7 +175,7 @@ def test_one_run_per_store_and_stale_locks_are_taken_over(tmp_path):
     try:
         assert holder.stdout.readline().strip() == "held"
         with pytest.raises(StoreLocked, match=f"in use by pid {holder.pid}"):
-            run_campaign(spec, out, n_workers=1, task_fn=quick_task, progress=False)
+            run_campaign(spec, out, client=client, task_fn=quick_task, progress=False)
     finally:
         holder.kill()
         holder.wait()
@@ -171,5 +185,5 @@ def test_one_run_per_store_and_stale_locks_are_taken_over(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
     (out / "lock").write_text(dead)
-    s = run_campaign(spec, out, n_workers=1, task_fn=quick_task, progress=False)
+    s = run_campaign(spec, out, client=client, task_fn=quick_task, progress=False)
     assert s.done == 3
