@@ -35,8 +35,13 @@ from astropy.io import fits
 from astropy.wcs import WCS
 
 from jaxcab._atomic import atomic_path
+from jaxcab.imaging.cutouts import Cutout
 from jaxcab.imaging.grid import PixelGrid
+from jaxcab.imaging.noise import NoiseModel
 from jaxcab.imaging.pixel_psf import PixelPSF
+from jaxcab.imaging.psf import GaussianPSF
+from jaxcab.mocks.mock import Mock
+from jaxcab.observation import Observation, make_observation
 
 
 @dataclasses.dataclass(frozen=True)
@@ -363,10 +368,6 @@ def read_observation(
       paper's rule at ``cutout_size``; supersampling: given, header ``SUPERSAM``, or 1;
       redshifts: given or header ``ZLENS``, ``ZSOURCE``.
     """
-    from jaxcab.imaging.cutouts import Cutout
-    from jaxcab.imaging.noise import NoiseModel
-    from jaxcab.imaging.psf import GaussianPSF
-    from jaxcab.observation import make_observation
 
     with fits.open(path) as hdul:
         names = [h.name for h in hdul]
@@ -448,9 +449,6 @@ def write_observation(
     EXPTIME, so reading the file back fits as the mock does); ``True``: the observation's
     :attr:`~jaxcab.observation.Observation.noise_rms`, a mock's ``noise_map``.
     :func:`read_observation` reads it back."""
-    from jaxcab.imaging.psf import GaussianPSF
-    from jaxcab.mocks.mock import Mock
-    from jaxcab.observation import Observation
 
     if isinstance(obs, Mock):
         rms = obs.noise_map if write_rms else None
