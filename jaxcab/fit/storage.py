@@ -4,7 +4,9 @@ and search records, if any) in one ``.npz`` file: every array under its path
 (``result.params.theta_E``, ``result.posterior.log_flux_ratios``, ...) and a JSON
 ``metadata`` entry with the scalars, the models' static configuration and the layout (the
 nested dataclasses, NamedTuples, dicts and tuples, by field). Exact round trip (arrays with
-their dtypes, Python scalars); only jaxcab classes are rebuilt.
+their dtypes, Python scalars). Data files describe data, never code: the only classes rebuilt
+are those of the closed registry :data:`TYPES` (by name, no import, no attribute walk);
+any other type name is a ``ValueError``.
 
 Callers may add their own arrays (``extra``, stored under ``extra.<name>``) and a JSON-able
 ``info`` dict (e.g. the mock file and the method), returned by :func:`load_result`.
@@ -13,20 +15,34 @@ Callers may add their own arrays (``extra``, stored under ``extra.<name>``) and 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jaxcab.fit.global_search import PointSourceCandidates, SearchInfo
+from jaxcab.fit.models import CABModel, MacroModel
 from jaxcab.fit.results import CABResult, FitResult
+from jaxcab.fit.sample import Posterior
 from jaxcab.io.npz import read_npz_json
 
 FORMAT = "jaxcab-fit"
 FORMAT_VERSION = 1
-#: only classes of this package are rebuilt from a file
-_TRUSTED = "jaxcab."
+
+#: the closed registry of the classes a fit file may hold: stored name -> class
+TYPES: dict[str, type] = {c.__name__: c for c in (
+    FitResult, CABResult, MacroModel, CABModel, Posterior, SearchInfo, PointSourceCandidates)}
+#: the names files written before the registry use (module:qualname of the time)
+_LEGACY = {
+    "jaxcab.fit.results:FitResult": "FitResult",
+    "jaxcab.fit.results:CABResult": "CABResult",
+    "jaxcab.fit.models:MacroModel": "MacroModel",
+    "jaxcab.fit.models:CABModel": "CABModel",
+    "jaxcab.fit.sample:Posterior": "Posterior",
+    "jaxcab.fit.global_search:SearchInfo": "SearchInfo",
+    "jaxcab.fit.global_search:PointSourceCandidates": "PointSourceCandidates",
+}
 
 
 def _is_array(v) -> bool:
@@ -34,17 +50,20 @@ def _is_array(v) -> bool:
 
 
 def _type_name(v) -> str:
-    return f"{type(v).__module__}:{type(v).__qualname__}"
+    name = type(v).__name__
+    if TYPES.get(name) is not type(v):
+        raise ValueError(f"cannot store an object of type {type(v).__qualname__}: fit files "
+                         f"hold only {sorted(TYPES)}")
+    return name
 
 
-def _load_type(name: str):
-    module, _, qual = name.partition(":")
-    if not module.startswith(_TRUSTED):
-        raise ValueError(f"refusing to rebuild {name!r}: not a jaxcab class")
-    obj = importlib.import_module(module)
-    for part in qual.split("."):
-        obj = getattr(obj, part)
-    return obj
+def _load_type(name) -> type:
+    """The registered class of a stored type name; ``ValueError`` for any other."""
+    cls = TYPES.get(_LEGACY.get(name, name)) if isinstance(name, str) else None
+    if cls is None:
+        raise ValueError(f"refusing to rebuild type {name!r}: not a jaxcab class a fit file "
+                         f"may hold ({', '.join(sorted(TYPES))})")
+    return cls
 
 
 def _encode(v, key: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -91,7 +110,13 @@ def _decode(entry: dict[str, Any], key: str, arrays: dict[str, np.ndarray]):
         return tuple(items) if kind == "tuple" else items
     if kind == "object":
         cls = _load_type(entry["type"])
-        return cls(**{f: _decode(e, f"{key}.{f}", arrays) for f, e in entry["fields"].items()})
+        fields = {f: _decode(e, f"{key}.{f}", arrays) for f, e in entry["fields"].items()}
+        known = {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) \
+            else set(cls._fields)
+        if not set(fields) <= known:
+            raise ValueError(f"{key}: fields {sorted(set(fields) - known)} are not fields of "
+                             f"{cls.__name__}")
+        return cls(**fields)
     raise KeyError(f"unknown entry kind {kind!r}")
 
 
@@ -123,7 +148,10 @@ def load_result(path: str | Path) -> tuple[FitResult | CABResult, dict[str, np.n
     arrays, meta = read_npz_json(path, "fit result", FORMAT, FORMAT_VERSION)
     try:
         result = _decode(meta["layout"], "result", arrays)
-    except (KeyError, TypeError, AttributeError, ImportError) as err:
+    except (KeyError, TypeError, AttributeError) as err:
         raise ValueError(f"{path} is missing fit content ({err})") from err
+    if not isinstance(result, FitResult | CABResult):
+        raise ValueError(f"{path} holds a {type(result).__name__}, not a FitResult or "
+                         f"CABResult")
     extra = {k[len("extra."):]: v for k, v in arrays.items() if k.startswith("extra.")}
     return result, extra, meta["info"]
