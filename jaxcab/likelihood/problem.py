@@ -256,20 +256,34 @@ def make_data(
 
     Without ``noise_map`` the solve weights use the data-based variance
     ``sigma_bkg² + max(data, 0) / t_exp`` and the likelihood the model-based one (see the
-    module docstring). With ``noise_map`` (rms, the shape of ``data``), its square is used
-    for both. Raises ``ValueError`` for NaN/inf data, a noise map of another shape or not
-    > 0, or a data shape that fits neither the frame nor the cutouts. Call it outside jit.
+    module docstring). With ``noise_map`` (rms: a frame ``(ny, nx)`` or cutout stack
+    ``(n_cut, H, W)``, one for the whole batch, or the shape of ``data``; pixels outside the
+    cutouts may be inf), its square is used for both. Raises ``ValueError`` for NaN/inf data,
+    a noise map of another shape or not finite and > 0 on the cutout pixels, or a data shape
+    that fits neither the frame nor the cutouts. Call it outside jit.
     """
     if not isinstance(noise, NoiseModel):
         raise ValueError(f"noise must be a NoiseModel, got {type(noise).__name__}")
-    validate_data(data, noise_map)
+    validate_data(data)
     stack = _to_stack("data", problem, data)
     fixed = None
     if noise_map is None:
         var = variance(stack, noise)
     else:
-        rms = _to_stack("noise map", problem, noise_map)
+        try:
+            rms = _to_stack("noise map", problem, noise_map)
+        except ValueError as err:
+            raise ValueError(f"noise map shape {np.shape(noise_map)} does not match data shape "
+                             f"{np.shape(data)} ({err})") from None
+        inside = np.asarray(rms)[..., np.asarray(problem.mask)]
+        if np.any(np.isnan(inside)) or not np.all(inside > 0) or np.any(np.isinf(inside)):
+            raise ValueError("noise map must be > 0 and finite on every cutout pixel")
         var = jnp.where(problem.mask, rms**2, 1.0)
+        if var.shape != stack.shape:
+            if var.ndim > stack.ndim:
+                raise ValueError(f"noise map shape {np.shape(noise_map)} does not match data "
+                                 f"shape {np.shape(data)}")
+            var = jnp.broadcast_to(var, stack.shape)
         fixed = var
     return CutoutData(stack, var, noise, fixed)
 
