@@ -73,8 +73,6 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
     if size not in SIZES:
         raise ValueError(f"size must be one of {tuple(SIZES)}, got {size!r}")
     macro_init = MACRO_INIT if macro_init is None else macro_init
-    if macro_init == "generic":
-        macro_init = None
     s = SIZES[size]
     out = Path(out_dir)
     t0 = time.perf_counter()

@@ -28,19 +28,18 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcab.fit.results import CABResult, FitResult, fit_cab, fit_macromodel
+from jaxcab.fit.cab import fit_cab
+from jaxcab.fit.macro import fit_macromodel
+from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
 from jaxcab.fit.storage import load_result, save_result
+from jaxcab.fit.uncertainty import macro_laplace
 from jaxcab.mocks.mock import Mock
-from jaxcab.stats import PAIR_LABELS, anomaly_flags, normalized_errors
+from jaxcab.stats import PAIR_LABELS, SIGMA_MEAS, anomaly_flags, normalized_errors
 
 METHODS = ("macro", "macro_multipoles", "cab")
 METHOD_LABELS = {"macro": "EPL + shear", "macro_multipoles": "EPL + shear + multipoles",
                  "cab": "CAB"}
 METHOD_COLORS = {"macro": "k", "macro_multipoles": "tab:blue", "cab": "tab:red"}
-SIGMA_MEAS = 0.02
-HALF_WIDTH_50 = 0.6744897501960817
-"""Half-width of the central 50% interval of a unit Gaussian."""
-"""Measurement uncertainty of the observed flux ratios (paper §4, JWST)."""
 
 
 def _fit_file(folder: Path, method: str) -> Path:
@@ -50,13 +49,10 @@ def _fit_file(folder: Path, method: str) -> Path:
 def laplace_sigma(mock: Mock, result: FitResult) -> FitResult:
     """``result`` with the Laplace (Fisher at the best fit) flux-ratio covariance: ``sigma`` =
     the half-width of the central 50% interval of that Gaussian (0.6745 std, the paper's
-    macromodel convention), ``sigma_std`` = its std."""
-    from jaxcab.fit.fisher import fisher_forecast
-
-    cov = np.asarray(fisher_forecast(mock, result, "macro").log_flux_ratio_covariance)
-    std = np.sqrt(np.diag(cov))
-    return dataclasses.replace(result, covariance=cov, sigma=HALF_WIDTH_50 * std,
-                               sigma_std=std)
+    macromodel convention), ``sigma_std`` = its std (one Laplace path:
+    :func:`~jaxcab.fit.uncertainty.macro_laplace`)."""
+    cov, sigma, std = macro_laplace(mock, result)
+    return dataclasses.replace(result, covariance=cov, sigma=sigma, sigma_std=std)
 
 
 def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
@@ -67,9 +63,9 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
             log: Callable[[str], None] = print):
     """Fit ``mock`` by ``method`` (one of :data:`METHODS`); returns ``(result, view, info)``.
 
-    Macromodels start from ``macro_init`` (``"truth"`` or None for the data-only guess of
-    :func:`~jaxcab.fit.fit_macromodel`). CAB starts from ``cab_init``: a macromodel
-    :class:`FitResult` (the paper's advice), ``"truth"``, or None (fit EPL + shear first
+    Macromodels start from ``macro_init`` (``"truth"``, or ``"generic"`` / None for the
+    data-only guess of :func:`~jaxcab.fit.fit_macromodel`). CAB starts from ``cab_init``: a
+    macromodel :class:`FitResult` (the paper's advice), ``"truth"``, or None (fit EPL + shear first
     from ``macro_init``). The CAB noise realisations are drawn here (the key of ``seed``, as
     ``fit_cab`` would) so the view shows the realisation that was sampled. ``nuts``: the
     sampler options (``num_warmup``, ``num_samples``, ``chunk_size``) when ``sample``.
@@ -89,8 +85,8 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
 
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if macro_init not in ("truth", None):
-        raise ValueError(f"macro_init must be 'truth' or None, got {macro_init!r}")
+    if macro_init not in ("truth", "generic", None):
+        raise ValueError(f"macro_init must be 'truth' or 'generic', got {macro_init!r}")
     if cab_exclude not in (None, "far_side"):
         raise ValueError(f"cab_exclude must be None or 'far_side', got {cab_exclude!r}")
     info = {"method": method, "seed": int(seed), "sample": bool(sample),
@@ -127,9 +123,7 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
         try:
             cab_sample = "laplace" if sample and cab_sigma == "laplace" else sample
             result = fit_cab(mock, n_realizations, sample=cab_sample, sample_options=nuts, **kw)
-        except ValueError as err:  # no converged realisation to sample from: keep the fits
-            if not (sample and "no realisation converged" in str(err)):
-                raise
+        except NotConvergedError as err:  # nothing converged to sample from: keep the fits
             log(f"      WARNING: {err}; CAB kept without sigma")
             info["sample"] = False
             result = fit_cab(mock, n_realizations, **kw)

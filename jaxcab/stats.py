@@ -15,6 +15,14 @@ PAIRS: tuple[tuple[int, int], ...] = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2
 
 PAIR_LABELS: tuple[str, ...] = tuple(f"F{i}{j}" for i, j in PAIRS)
 
+#: the paper's baseline CAB systematic budget (Table tab:sys_uncert, 2" cutouts, 80 mas PSF,
+#: 50 mas pixels): sigma_s = 0.030 and PCC = c² / sigma_s² = 0.24. Re-estimate both with
+#: high-SNR mocks of your own set-up (:func:`systematic_covariance`).
+DEFAULT_SIGMA_S = 0.030
+DEFAULT_PCC = 0.24
+#: measurement uncertainty of the observed log flux ratios (paper §4, JWST)
+SIGMA_MEAS = 0.02
+
 _I = np.array([i for i, _ in PAIRS])
 _J = np.array([j for _, j in PAIRS])
 

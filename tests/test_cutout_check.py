@@ -5,7 +5,7 @@ import pytest
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import cab_cutout_check, with_cutout_size
-from jaxcab.fit.results import _problem_and_data
+from jaxcab.fit._inputs import _problem_and_data
 from jaxcab.imaging.cutouts import _quasar_pixels
 from jaxcab.mocks import make_mock
 from jaxcab.observation import Observation
@@ -41,7 +41,7 @@ def test_bad_input(mock):
         with_cutout_size(mock, 8)
     with pytest.raises(ValueError, match="integer"):
         with_cutout_size(mock, 12.5)
-    with pytest.raises(ValueError, match="Mock or an Observation"):
+    with pytest.raises(TypeError, match="Mock or an Observation"):
         with_cutout_size(np.zeros((90, 90)), 12)
     with pytest.raises(ValueError, match="two distinct"):
         cab_cutout_check(mock, sizes=(16, 16))

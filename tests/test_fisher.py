@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import jaxcab  # noqa: F401  (float64)
+from jaxcab.fit import cab_init
 from jaxcab.fit import fisher as fm
 from jaxcab.fit.fisher import (
     cab_scaling_direction,
@@ -19,7 +20,6 @@ from jaxcab.fit.fisher import (
     invert_fisher,
     profile_fisher,
 )
-from jaxcab.fit.results import cab_init
 from jaxcab.likelihood import ImagePositions, log_likelihood, make_data, make_problem
 from jaxcab.mocks import make_mock
 from jaxcab.stats import ETA, log_flux_ratios
@@ -164,7 +164,7 @@ def test_fisher_is_the_curvature_of_minus_log_likelihood(mock, macro):
     # random directions of unit Fisher norm. (The CAB of the true lens leaves chi2 ~ 90 at
     # 16 px, so there F is only the Gauss-Newton part of the Hessian: not tested tightly.)
     from jaxcab.fit import MacroModel, macro_params
-    from jaxcab.fit.results import _truth_source
+    from jaxcab.fit._inputs import truth_source as _truth_source
 
     setup = MacroModel()
     tr = mock.truth

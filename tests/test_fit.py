@@ -238,7 +238,7 @@ def test_fits_one_by_one_equal_the_vmapped_batch(mock):
 
 
 def test_bad_input(mock):
-    with pytest.raises(ValueError, match="Mock or an Observation"):
+    with pytest.raises(TypeError, match="Mock or an Observation"):
         fit_cab(np.zeros((90, 90)), images=np.zeros((90, 90)))
     with pytest.raises(ValueError, match="init"):
         cab_init(mock, "macro")

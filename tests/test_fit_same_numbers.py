@@ -35,10 +35,54 @@ def _same(got, want, path=""):
                                    rtol=1e-10, atol=1e-10, err_msg=path)
 
 
+@pytest.fixture(scope="module")
+def cab_result(mock):
+    return make.cab_fit(mock)
+
+
+def test_same_numbers_cab(mock, cab_result):
+    _same(make.cab(mock, cab_result), EXPECTED["cab"], "cab")
+
+
+def test_cab_fits_record_their_gradient_and_converged_means_small(cab_result):
+    from jaxcab.fit.optimise import DEFAULT_GTOL
+
+    g = cab_result.grad_norm
+    assert g.shape == (3,) and np.all(np.isfinite(g)) and np.all(g > 0)
+    assert np.all(g[cab_result.converged] <= DEFAULT_GTOL)
+
+
 @pytest.mark.parametrize("name", [
-    "macro", "cab",
+    "macro",
     pytest.param("fisher", marks=pytest.mark.slow),
     pytest.param("campaign", marks=pytest.mark.slow),
 ])
 def test_same_numbers(mock, name):
     _same(make.compute(name, mock), EXPECTED[name], name)
+
+
+@pytest.mark.slow
+def test_fisher_forecast_takes_a_cab_result(mock, cab_result):
+    from jaxcab.fit import fisher_forecast
+
+    k = int(np.flatnonzero(cab_result.converged)[0]) if cab_result.converged.any() else 0
+    params = {name: v[k] for name, v in cab_result.params.items()}
+    by_hand = fisher_forecast(mock, (cab_result.model, params), "cab")
+    direct = fisher_forecast(mock, cab_result, "cab")
+    np.testing.assert_array_equal(direct.log_flux_ratio_covariance,
+                                  by_hand.log_flux_ratio_covariance)
+
+
+@pytest.mark.slow
+def test_macro_laplace_is_the_fisher_covariance_at_the_best_fit(mock):
+    from jaxcab.fit import fisher_forecast, fit_macromodel
+    from jaxcab.fit.uncertainty import HALF_WIDTH_50
+
+    r = fit_macromodel(mock, init="truth", n_starts=1, max_steps=40, polish=False,
+                       sample="laplace")
+    np.testing.assert_allclose(r.log_flux_ratios, EXPECTED["macro"]["log_flux_ratios"],
+                               rtol=1e-10, atol=1e-10)
+    cov = fisher_forecast(mock, r, "macro").log_flux_ratio_covariance
+    np.testing.assert_array_equal(r.covariance, cov)
+    np.testing.assert_allclose(r.sigma, HALF_WIDTH_50 * np.sqrt(np.diag(cov)), rtol=1e-15)
+    np.testing.assert_allclose(r.sigma_std, np.sqrt(np.diag(cov)), rtol=1e-15)

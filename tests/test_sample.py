@@ -7,16 +7,12 @@ import numpy as np
 import pytest
 
 import jaxcab  # noqa: F401  (float64)
-from jaxcab.fit.sample import (
+from jaxcab.fit.sample import Posterior, log_density, run_nuts, split_diagnostics
+from jaxcab.fit.uncertainty import (
     DEFAULT_PCC,
     DEFAULT_SIGMA_S,
-    Posterior,
     cab_uncertainty,
-    log_density,
     macro_uncertainty,
-    magnifications,
-    run_nuts,
-    split_diagnostics,
 )
 from jaxcab.stats import ETA
 
@@ -172,7 +168,6 @@ def test_cab_nuts_sigma_near_inverse_hessian(cab_setup):
     from jaxcab.fit.optimise import fd_hessian, loss_function, whitening
     from jaxcab.fit.sample import sample_posterior
     from jaxcab.likelihood import log_likelihood
-    from jaxcab.stats import log_flux_ratios
 
     mock, fit, problem, data = cab_setup
     setup, space = fit.model, fit.model.space
@@ -191,11 +186,9 @@ def test_cab_nuts_sigma_near_inverse_hessian(cab_setup):
                                rtol=1e-10)
     assert abs(float(lp_m - lp)) > 1.0  # the log det term is there
     # inverse-Hessian (Laplace) sigma of F at the best fit
-    largs = (setup, problem, None, 1.0, u_ref, None, data.data, data.solve_variance,
-             data.fixed_variance, data.noise)
-    _, hess = fd_hessian(largs, u)
+    _, hess = fd_hessian(loss_function(setup, problem, u_ref=u_ref, prior_width=1.0), data, u)
     whiten = whitening(hess, 1.0)
-    jac = jax.jacfwd(lambda v: log_flux_ratios(magnifications(setup, space.to_constrained(v))))(u)
+    jac = jax.jacfwd(lambda v: setup.log_flux_ratios(space.to_constrained(v)))(u)
     sigma_laplace = np.sqrt(np.diag(jac @ whiten[0] @ whiten[0].T @ jac.T))
     post = sample_posterior(setup, problem, data, params, u_ref=u_ref, whiten=whiten,
                             prior_width=1.0,
@@ -214,4 +207,4 @@ def test_cab_nuts_sigma_near_inverse_hessian(cab_setup):
 
 def test_bad_input_of_the_log_density():
     with pytest.raises(TypeError, match="MacroModel or CABModel"):
-        magnifications(object(), {})
+        log_density(object(), None, None)

@@ -34,9 +34,8 @@ import numpy as np
 
 from jaxcab.campaign.spec import METHODS
 from jaxcab.campaign.store import Store
-from jaxcab.stats import PAIR_LABELS, systematic_covariance
+from jaxcab.stats import PAIR_LABELS, SIGMA_MEAS, systematic_covariance
 
-SIGMA_MEAS = 0.02
 TEN_PERCENT = float(np.log(1.1))
 LEVELS = (3.0, 5.0)
 METHOD_NAMES = {"epl_shear": "EPL+shear", "epl_shear_multipoles": "EPL+shear+multipoles",

@@ -18,8 +18,8 @@ Uncertainties. ``sample = true``: the paper's (NUTS; macromodel sigma = half-wid
 central 50% interval, CAB Sigma_stat + Sigma_sys). ``sample = "laplace"``: CAB as the paper's
 but with the Fisher covariance at one realisation's best fit for Sigma_MCMC
 (``fit_cab(sample="laplace")``), macromodel as ``false``. ``sample = false`` (cheap): macromodel
-covariance = Fisher (Laplace) forecast at the best fit (:func:`jaxcab.fit.fisher
-.fisher_forecast`, the mock's noiseless model as expected data); CAB Sigma_stat = the
+covariance = Fisher (Laplace) forecast at the best fit (``fit_macromodel(sample="laplace")``,
+the mock's noiseless model as expected data); CAB Sigma_stat = the
 empirical covariance of the converged realisations / their number (the standard error of
 their mean; the paper's Sigma_MCMC / N_s counterpart) + Sigma_sys(sigma_s, c) of the spec.
 """
@@ -34,16 +34,6 @@ import numpy as np
 from jaxcab.campaign.spec import FIT_DEFAULTS, Task
 
 
-def _fisher_cov(mock, fit) -> tuple[list | None, str]:
-    from jaxcab.fit.fisher import fisher_forecast
-
-    try:
-        fc = fisher_forecast(mock, fit, "macro")
-    except (ValueError, np.linalg.LinAlgError) as err:
-        return None, f"none ({type(err).__name__}: {err})"
-    return fc.log_flux_ratio_covariance.tolist(), "fisher"
-
-
 def _sigma(cov, sigma=None):
     if sigma is not None:
         return np.asarray(sigma).tolist()
@@ -53,18 +43,21 @@ def _sigma(cov, sigma=None):
 
 
 def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
-    from jaxcab.fit.results import fit_macromodel
+    from jaxcab.fit.macro import fit_macromodel
 
     t0 = time.perf_counter()
-    init = "truth" if fit["macro_init"] == "truth" else None
-    r = fit_macromodel(mock, model, seed, init=init, n_starts=fit["macro_starts"],
-                       max_steps=fit["max_steps"], sample=fit["sample"] is True,
+    # NUTS with sample = true; otherwise the Laplace (Fisher) covariance at the best fit
+    nuts = fit["sample"] is True
+    r = fit_macromodel(mock, model, seed, init=fit["macro_init"], n_starts=fit["macro_starts"],
+                       max_steps=fit["max_steps"], sample=True if nuts else "laplace",
                        sample_options=fit["sample_options"] or None)
-    if fit["sample"] is True:
-        cov, kind, sigma = r.covariance.tolist(), "nuts_half_width_50", r.sigma
+    sigma = r.sigma if nuts else None
+    if nuts:
+        cov, kind = r.covariance.tolist(), "nuts_half_width_50"
+    elif r.covariance is None:
+        cov, kind = None, f"none ({r.search['laplace_error']})"
     else:
-        cov, kind = _fisher_cov(mock, r)
-        sigma = None
+        cov, kind = r.covariance.tolist(), "fisher"
     out = {"F_pred": r.log_flux_ratios.tolist(), "cov": cov, "sigma": _sigma(cov, sigma),
            "sigma_kind": kind, "converged": bool(r.converged), "loss": float(r.loss),
            "derived": r.derived, "compile_s": r.compile_s, "run_s": r.run_s,
@@ -73,8 +66,7 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
 
 
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
-    from jaxcab.fit.cutout_check import with_cutout_size
-    from jaxcab.fit.results import fit_cab
+    from jaxcab.fit import fit_cab, with_cutout_size
 
     sigma_s = float(fit["sigma_s"])
     c = float(np.sqrt(fit["pcc"])) * sigma_s

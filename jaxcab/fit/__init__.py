@@ -1,20 +1,34 @@
-"""Fitting: parameter transforms, the macromodel and CAB set-ups, multi-start BFGS vmapped over
-noise realisations, and the result objects (paper §3.2).
+"""Fitting (paper §3.2): the macromodel and CAB fits of a quad, their results, uncertainties,
+forecasts and checks. The user API is exported here; the modules:
 
-- ``transforms``: bijections constrained <-> unconstrained, :class:`ParameterSpace`;
-- ``models``: :class:`MacroModel`, :class:`CABModel` (parameters -> lens, source, quasars);
-- ``optimise``: :func:`minimise` (BFGS, whitened, multi-start, vmapped);
-- ``results``: :func:`fit_macromodel` -> :class:`FitResult`, :func:`fit_cab` ->
-  :class:`CABResult`;
-- ``cutout_check``: :func:`cab_cutout_check`, the CAB prediction at several cutout sizes;
-- ``robustness``: :func:`cab_robustness_check`, the CAB prediction under variants of the
-  analysis (cutout size, source model) and a covariance that includes their shifts;
-- ``source_order``: :func:`source_order_bic`, the source's shapelet order by BIC.
+- ``_inputs``: the door, a Mock or an Observation -> the fit's inputs (:func:`fit_inputs`);
+- ``_init``: initial guesses (the truth, a macromodel fit -> CAB: :func:`cab_init`);
+- ``setups``: :class:`MacroModel`, :class:`CABModel` (parameters -> lens, source, quasars;
+  their magnifications and log flux ratios); ``transforms``: :class:`ParameterSpace`;
+- ``optimise``: :class:`Objective`, :class:`BFGSOptions`, :func:`minimise` (whitened,
+  multi-start BFGS, vmapped over realisations); ``global_search``: starts from the images;
+- ``macro``: :func:`fit_macromodel`; ``cab``: :func:`fit_cab`; ``results``: the result types;
+- ``sample``: NUTS (:func:`sample_posterior`); ``uncertainty``: the budgets; ``fisher``:
+  :func:`fisher_forecast`; ``forecast_scan``: forecasts over a grid; ``resample``: residual
+  resampling for real data; ``storage``: fit files; ``arviz``: ArviZ export;
+- the checks: ``robustness`` (:func:`cab_robustness_check`), ``cutout_check``
+  (:func:`cab_cutout_check`), ``source_order`` (:func:`source_order_bic`), ``far_side``
+  (:func:`far_side_mask`).
 """
 
-from jaxcab.fit.cutout_check import CutoutCheck, cab_cutout_check, with_cutout_size
+from jaxcab.fit._init import cab_init
+from jaxcab.fit._inputs import FitInputs, fit_inputs, with_cutout_size
+from jaxcab.fit.cab import fit_cab
+from jaxcab.fit.cutout_check import CutoutCheck, cab_cutout_check
 from jaxcab.fit.far_side import far_side_mask
-from jaxcab.fit.models import (
+from jaxcab.fit.fisher import Forecast, fisher_forecast
+from jaxcab.fit.macro import fit_macromodel
+from jaxcab.fit.optimise import BFGSOptions, Objective, minimise
+from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
+from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check, robust_covariance
+from jaxcab.fit.sample import Posterior, sample_posterior
+from jaxcab.fit.setups import (
+    AbstractSetup,
     CABModel,
     MacroModel,
     cab_magnifications,
@@ -22,9 +36,6 @@ from jaxcab.fit.models import (
     macro_params,
     source_params,
 )
-from jaxcab.fit.optimise import Optimisation, fd_hessian, loss_function, make_starts, minimise
-from jaxcab.fit.results import CABResult, FitResult, cab_init, fit_cab, fit_macromodel
-from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check, robust_covariance
 from jaxcab.fit.source_order import SourceOrderBIC, source_order_bic
 from jaxcab.fit.transforms import (
     Ellipticity,
@@ -41,12 +52,13 @@ from jaxcab.fit.transforms import (
 )
 
 __all__ = [
-    "CABModel", "CABResult", "CutoutCheck", "Ellipticity", "FitResult", "Identity", "Interval",
-    "MacroModel", "Optimisation", "ParameterSpace", "Positive", "RobustnessCheck", "SignedLog",
-    "SourceOrderBIC",
-    "Transform", "amplitude_angle", "cab_cutout_check", "cab_init", "cab_magnifications",
-    "cab_model_from_lens", "cab_robustness_check", "components", "ellipticity_from_q_phi",
-    "far_side_mask", "fd_hessian", "fit_cab", "fit_macromodel", "loss_function",
-    "macro_params", "make_starts", "minimise", "q_phi_from_ellipticity", "robust_covariance",
-    "source_order_bic", "source_params", "with_cutout_size",
+    "AbstractSetup", "BFGSOptions", "CABModel", "CABResult", "CutoutCheck", "Ellipticity",
+    "FitInputs", "FitResult", "Forecast", "Identity", "Interval", "MacroModel",
+    "NotConvergedError", "Objective", "ParameterSpace", "Positive", "Posterior",
+    "RobustnessCheck", "SignedLog", "SourceOrderBIC", "Transform", "amplitude_angle",
+    "cab_cutout_check", "cab_init", "cab_magnifications", "cab_model_from_lens",
+    "cab_robustness_check", "components", "ellipticity_from_q_phi", "far_side_mask",
+    "fisher_forecast", "fit_cab", "fit_inputs", "fit_macromodel", "macro_params", "minimise",
+    "q_phi_from_ellipticity", "robust_covariance", "sample_posterior", "source_order_bic",
+    "source_params", "with_cutout_size",
 ]

@@ -9,14 +9,8 @@ cutouts of several default sizes (:func:`with_cutout_size`, the same placement r
 mocks: :func:`~jaxcab.imaging.cutouts.make_cutouts`) and reports how far the predictions move
 between sizes in units of their combined sigma.
 
-Measured on a noiseless full-size cusp mock with multipoles (|lambda_tan| up to 40, the
-9-mock multipole suite at 0.05" pixels): the CAB optimum is off the truth by 0.42 in F13 with
-2" (40-pixel) cutouts, 0.30 with 30 pixels and 0.12 with 24 pixels, while fitting the data
-(chi² ~28, 14 and 6 on 6400, 3600 and 2304 noiseless pixels). On its noisy data (SNR_arc 110,
-30 realisations) the check does not flag it: the predictions at 40 / 30 / 24 px are 7.0 / 2.8 /
-1.5 sigma from the truth (|Delta F| 0.43 / 0.41 / 0.39, sigma growing from 0.07 to 0.28 as the
-cutouts shrink), and move between sizes by at most 1.4 combined sigma. A small shift is
-therefore no proof of robustness at this SNR.
+
+Measurements: ``examples/results/README.md`` §12.
 """
 
 from __future__ import annotations
@@ -24,34 +18,13 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-from jaxcab._checks import is_int
+from jaxcab.fit._inputs import with_cutout_size
 from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check
-from jaxcab.fit.sample import DEFAULT_SIGMA_S
-from jaxcab.imaging.cutouts import make_cutouts
 from jaxcab.mocks import Mock
 from jaxcab.observation import Observation
+from jaxcab.stats import DEFAULT_SIGMA_S
 
-
-def with_cutout_size(mock_or_data: Mock | Observation, size: int,
-                     min_size: int = 10) -> Mock | Observation:
-    """A copy of a :class:`Mock` (cutouts around the true images, its nominal
-    ``settings["cutout_size"]`` updated) or an :class:`Observation` (around its image
-    positions) with cutouts remade at the default side ``size`` pixels (shrunk towards
-    ``min_size`` where they would overlap). Data, noise and truth are unchanged."""
-    if not is_int(size) or size < min_size:
-        raise ValueError(f"cutout size must be an integer >= min_size = {min_size}, got "
-                         f"{size!r}")
-    if isinstance(mock_or_data, Mock):
-        t = mock_or_data.truth
-        cuts = make_cutouts(mock_or_data.frame, t.x_images, t.y_images, int(size), min_size)
-        settings = {**mock_or_data.settings, "cutout_size": int(size)}
-        return dataclasses.replace(mock_or_data, cutouts=cuts, settings=settings)
-    if isinstance(mock_or_data, Observation):
-        cuts = make_cutouts(mock_or_data.frame, mock_or_data.x_images, mock_or_data.y_images,
-                            int(size), min_size)
-        return dataclasses.replace(mock_or_data, cutouts=cuts)
-    raise ValueError(f"with_cutout_size takes a Mock or an Observation, got "
-                     f"{type(mock_or_data).__name__}")
+__all__ = ["CutoutCheck", "cab_cutout_check", "with_cutout_size"]
 
 
 @dataclasses.dataclass(frozen=True)

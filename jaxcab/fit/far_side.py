@@ -4,10 +4,7 @@ A CAB model extrapolates the lensing field around its image (paper §2.3). Near 
 (|lambda_tan| >> 1: cusps, folds) a 2" cutout also holds the arc *beyond* the curve, where
 the magnification has the other sign: light of the neighbouring, merging image, whose position
 and stretch the CAB's one SIE + MST places only roughly. Fitting those pixels pulls the CAB
-quantities at the image away from their values (measured on the noiseless multipole cusp of
-seed 13, 40-pixel cutouts: max |Delta F| 0.42; with its 1907 far-side pixels left out, 0.065;
-on the lenses away from critical curves the change is <= 0.02, see
-``examples/results/README.md``).
+quantities at the image away from their values (``examples/results/README.md`` §10, §12).
 
 :func:`far_side_mask` marks, in each cutout ``k``, the pixels where ``det A`` of a reference
 lens has the opposite sign to its sign at image ``k``. The reference is the lens the CAB starts

@@ -30,7 +30,7 @@ far more tightly than the pixels do (it halves the macro sigma(F_ij) of the test
 ``positions="auto"`` (the default) adds its curvature for the macromodel and nothing for
 CAB (``fit_cab`` has no such term), to forecast what the fits measure.
 
-Parameters: the named, *constrained* parameters of :mod:`jaxcab.fit.models` (the dict a fit
+Parameters: the named, *constrained* parameters of :mod:`jaxcab.fit.setups` (the dict a fit
 returns, or the truth), flattened in :class:`~jaxcab.fit.transforms.ParameterSpace` order
 (sorted names; arrays element by element, named ``"lambda_tan[2]"``). Units are those of the
 models, so a Gaussian prior is ``{name: sigma}`` in those units (added as ``1 / sigma²`` on the
@@ -86,15 +86,19 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxcab.fit.models import CABModel, MacroModel, cab_magnifications, macro_params
+from jaxcab.fit._init import _truth_source, cab_init, lens_light_components
+from jaxcab.fit._inputs import fit_inputs
+from jaxcab.fit.results import CABResult, FitResult
+from jaxcab.fit.setups import CABModel, MacroModel, macro_params, with_lens_light
 from jaxcab.fit.transforms import ParameterSpace
 from jaxcab.imaging.noise import variance
-from jaxcab.lensing import magnification
 from jaxcab.likelihood.design import design_matrix, render_cutouts, with_amplitudes
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.positions import ImagePositions, image_position_residuals
-from jaxcab.likelihood.problem import CutoutData, CutoutProblem, make_data, problem_for
-from jaxcab.stats import PAIR_LABELS, log_flux_ratios
+from jaxcab.likelihood.problem import CutoutData, CutoutProblem
+from jaxcab.mocks.mock import Mock
+from jaxcab.observation import Observation
+from jaxcab.stats import PAIR_LABELS
 
 #: condition number of the Jacobi-scaled Fisher matrix above which it is refused
 DEFAULT_COND_MAX = 1e12
@@ -351,32 +355,18 @@ def _add_direction(fisher: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def _log_flux_ratio_fn(setup):
     space = setup.space
-    if isinstance(setup, CABModel):
-        return lambda v: log_flux_ratios(cab_magnifications(space.split(v)))
-
-    def macro(v):
-        p = space.split(v)
-        return log_flux_ratios(magnification(setup.lens(p), p["ps_x"], p["ps_y"]))
-
-    return macro
+    return lambda v: setup.log_flux_ratios(space.split(v))
 
 
 # --------------------------------------------------------------------------- inputs
 def _problem_and_data(mock_or_data):
-    from jaxcab.mocks.mock import Mock
-
-    if isinstance(mock_or_data, Mock):
-        m = mock_or_data
-        problem = problem_for(m)
-        # the expected data: the noiseless model (the forecast does not depend on a draw)
-        return m, problem, make_data(problem, m.model, m.noise)
-    from jaxcab.observation import Observation
-
-    if isinstance(mock_or_data, Observation):
-        from jaxcab.fit.results import _problem_and_data as fit_problem_and_data
-
-        # the observed data (no noiseless model exists); its rms map if it has one
-        return fit_problem_and_data(mock_or_data)
+    """``(source or None, problem, data)``: the door's inputs of a Mock (its noiseless model
+    as the expected data: the forecast does not depend on a draw) or an Observation (its
+    data and rms map), or a ``(CutoutProblem, CutoutData)`` pair as given."""
+    if isinstance(mock_or_data, Mock | Observation):
+        images = mock_or_data.model if isinstance(mock_or_data, Mock) else None
+        inp = fit_inputs(mock_or_data, images=images, check_signal=False)
+        return inp.source, inp.problem, inp.data
     if (isinstance(mock_or_data, tuple) and len(mock_or_data) == 2
             and isinstance(mock_or_data[0], CutoutProblem)
             and isinstance(mock_or_data[1], CutoutData)):
@@ -384,21 +374,21 @@ def _problem_and_data(mock_or_data):
         if data.batched:
             raise ValueError("fisher_forecast needs one data set, not a batch of realisations")
         return None, problem, data
-    raise ValueError("mock_or_data must be a jaxcab Mock, an Observation or a "
-                     "(CutoutProblem, CutoutData) "
-                     f"pair, got {type(mock_or_data).__name__}")
+    raise TypeError("mock_or_data must be a jaxcab Mock, an Observation or a "
+                    "(CutoutProblem, CutoutData) "
+                    f"pair, got {type(mock_or_data).__name__}")
+
+
+def _realization_of(result: CABResult) -> int:
+    """The realisation of a CAB fit a forecast takes: the sampled one, else the first
+    converged one, else 0."""
+    if result.sampled_realization is not None:
+        return int(result.sampled_realization)
+    ok = np.flatnonzero(result.converged)
+    return int(ok[0]) if ok.size else 0
 
 
 def _setup_and_params(mock, params, method, model):
-    from jaxcab.fit.models import with_lens_light
-    from jaxcab.fit.results import (
-        CABResult,
-        FitResult,
-        _truth_source,
-        cab_init,
-        lens_light_components,
-    )
-
     if isinstance(params, tuple) and len(params) == 2 and isinstance(
             params[0], CABModel | MacroModel):
         model, params = params
@@ -406,8 +396,9 @@ def _setup_and_params(mock, params, method, model):
         model = params.model if model is None else model
         params = params.params
     if isinstance(params, CABResult):
-        raise ValueError("pass one realisation of a CABResult: "
-                         "(result.model, {k: v[i] for k, v in result.params.items()})")
+        k = _realization_of(params)
+        model = params.model if model is None else model
+        params = {name: v[k] for name, v in params.params.items()}
     if isinstance(params, str):
         if params != "truth" or mock is None:
             raise ValueError(f"params must be a parameter dict, a (model, dict) pair, a "
@@ -426,7 +417,7 @@ def _setup_and_params(mock, params, method, model):
                     model if isinstance(model, MacroModel) else MacroModel(multipoles=multi),
                     params, comps)
     if not isinstance(params, Mapping):
-        raise ValueError(f"params must be a parameter dict, got {type(params).__name__}")
+        raise TypeError(f"params must be a parameter dict, got {type(params).__name__}")
     if model is None:
         if method == "macro":
             model = MacroModel(multipoles="multipole_1" in params)
@@ -492,8 +483,10 @@ def fisher_forecast(
 
     ``mock_or_data``: a :class:`~jaxcab.mocks.Mock` (its noiseless model is the expected
     data) or a ``(CutoutProblem, CutoutData)`` pair (one data set). ``params``: the
-    constrained parameter dict of the set-up (names: :mod:`jaxcab.fit.models`), a
-    ``(model, params)`` pair, a :class:`~jaxcab.fit.results.FitResult` (macro), or
+    constrained parameter dict of the set-up (names: :mod:`jaxcab.fit.setups`), a
+    ``(model, params)`` pair, a :class:`~jaxcab.fit.results.FitResult` (macro), a
+    :class:`~jaxcab.fit.results.CABResult` (its sampled realisation, else the first converged
+    one), or
     ``"truth"`` (Mock only: the true lens and source, for CAB the CAB quantities of the
     true lens as :func:`~jaxcab.fit.results.cab_init`). ``method``: ``"cab"`` or
     ``"macro"``; ``model``: the set-up (default: a ``MacroModel`` with multipoles iff the

@@ -46,10 +46,11 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from jaxcab.fit.models import MacroModel, macro_params, source_params
-from jaxcab.fit.optimise import _as_batch, _value_and_grad
+from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Objective, _as_batch, value_and_grad
+from jaxcab.fit.setups import MacroModel, macro_params, source_params
 from jaxcab.fit.transforms import Ellipticity, amplitude_angle, q_phi_from_ellipticity
 from jaxcab.lensing import jacobian, ray_shoot
+from jaxcab.likelihood.problem import CutoutData
 from jaxcab.mass.shear import Shear
 from jaxcab.mass.sie import SIE
 from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
@@ -225,7 +226,7 @@ def candidate_params(setup: MacroModel, cands: PointSourceCandidates, i: int, x_
                      y_images, *, R_sersic: float, n_sersic: float = 1.0,
                      beta_frac: float = 0.5) -> dict:
     """The full parameter dict of candidate ``i``: its lens (multipoles at 1e-3, see
-    :func:`~jaxcab.fit.models.macro_params`), a round-ish Sérsic (``R_sersic``, ``n_sersic``,
+    :func:`~jaxcab.fit.setups.macro_params`), a round-ish Sérsic (``R_sersic``, ``n_sersic``,
     q = 0.9) + shapelets (``beta = beta_frac R``) at its mean source position, the measured
     image positions."""
     lp = MockLensParams(EPLShearParams(
@@ -285,7 +286,7 @@ def _unique(cands: PointSourceCandidates, min_distance: float, n_max: int) -> np
 
 def search_starts(setup: MacroModel, problem, data, positions, x_images, y_images, *,
                   n_starts: int, n_candidates: int = 64, n_scored: int = 16, seed: int = 0,
-                  prior_width: float = 10.0, min_distance: float = 0.02,
+                  prior_width: float = DEFAULT_PRIOR_WIDTH, min_distance: float = 0.02,
                   scale_range: tuple[float, float] = (1 / 3, 3.0), extra=None):
     """Stages 1-3 of the module docstring: ``(params0, u_starts, info)`` with ``params0``
     the best-scored candidate (constrained; the preconditioner's centre), ``u_starts``
@@ -302,15 +303,15 @@ def search_starts(setup: MacroModel, problem, data, positions, x_images, y_image
         raise ValueError("no lens fits the image positions (every point-source candidate "
                          "failed): check that they are the four images of one quad")
     d, var, fixed = _as_batch(data)
-    f0 = None if fixed is None else fixed[0]
+    data0 = CutoutData(d[0], var[0], data.noise, None if fixed is None else fixed[0])
     r_s = 0.13 * float(np.median(cands.theta_E[uniq]))
     space = setup.space
     u_all, scores = [], []
     for i in uniq:
         p = {**candidate_params(setup, cands, int(i), x, y, R_sersic=r_s), **(extra or {})}
         u = space.to_unconstrained(p)
-        loss, _ = _value_and_grad(setup, problem, positions, prior_width, u, u, d[0], var[0],
-                                  f0, data.noise)
+        loss, _ = value_and_grad(Objective(setup, problem, positions, u, prior_width), u,
+                                 data0)
         u_all.append(np.asarray(u))
         scores.append(float(loss))
     scores = np.asarray(scores)

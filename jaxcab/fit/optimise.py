@@ -19,14 +19,22 @@ standard deviation, so BFGS's step control and ``atol`` are in units of sigma.
 
 Multi-start (:func:`make_starts`): start 0 is the guess; the others move the source scale
 parameters (shapelet ``beta`` and Sérsic ``R``, the known multimodality of the Sérsic +
-shapelets likelihood: DESIGN.md) over a log grid spanning ``scale_range`` and add a Gaussian
+shapelets likelihood) over a log grid spanning ``scale_range`` and add a Gaussian
 jitter of ``jitter`` sigma (whitened units) to every parameter. The best finite final loss
 wins (per realisation).
 
+The loss is an :class:`Objective` (set-up, problem, image positions, weak prior), the solver
+a :class:`BFGSOptions` (tolerances, steps, the convergence test, the loop's batch size).
+
 Convergence: ``optx.minimise(..., throw=False)``; a fit is ``converged`` iff its optimistix
 result is ``RESULTS.successful`` (a run stopped by ``max_steps`` or a failed line search is
-not) and its final loss is finite. Nothing is dropped or hidden: every start and realisation
-keeps its loss, steps and flag.
+not), its final loss is finite, and the norm of its whitened gradient at the end
+(``grad_norm``, recorded for every fit) is at most ``gtol``. optimistix's BFGS stops on a
+Cauchy test of the step and the loss change, not on the gradient, and can stop on a slope
+when its inverse-Hessian estimate is poor; a fit that stopped "successfully" with a large
+gradient is restarted (``restarts`` times, a fresh BFGS from where it stopped, the same
+compiled call). Nothing is dropped or hidden: every start and realisation keeps its loss,
+steps, gradient norm and flag.
 """
 
 # jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
@@ -51,36 +59,61 @@ from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.positions import ImagePositions
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
 
-#: parameters spread by the multi-start (the source scales of DESIGN.md's known trap)
+#: parameters spread by the multi-start (the source scales: the Sérsic + shapelets
+#: likelihood has several maxima in them)
 SOURCE_SCALES = ("beta_shapelets", "R_sersic")
 
 
-def _loss_u(model, problem, positions, prior_width, u_ref, u, d, var, fixed, noise):
-    params = model.space.to_constrained(u)
-    lens, src, ps = model.build(params)
-    res = log_likelihood(problem, CutoutData(d, var, noise, fixed), lens, src, ps,
-                         positions=positions)
-    prior = 0.5 * jnp.sum(((u - u_ref) / prior_width) ** 2) + model.gauge_penalty(u, u_ref)
-    return -res.log_likelihood + prior
+#: the default width of the weak prior on the unconstrained parameters (module docstring)
+DEFAULT_PRIOR_WIDTH = 10.0
+#: the default largest whitened gradient norm of a converged fit (module docstring)
+DEFAULT_GTOL = 0.1
+
+
+class Objective(eqx.Module):
+    """The loss of a fit set-up, optimistix style: ``objective(u, data)`` = ``-log L``
+    (imaging, plus the image-position term with ``positions``) + a weak Gaussian prior
+    ``|u - u_ref|² / (2 prior_width²)`` + the set-up's gauge penalty, for unconstrained
+    parameters ``u`` (n,) and one (non-batched) :class:`CutoutData`."""
+
+    setup: eqx.Module
+    problem: CutoutProblem
+    positions: ImagePositions | None
+    u_ref: Float[Array, " n"] = eqx.field(converter=lambda v: jnp.asarray(v, jnp.float64))
+    prior_width: float = eqx.field(static=True, default=DEFAULT_PRIOR_WIDTH)
+
+    def __call__(self, u: Float[Array, " n"], data: CutoutData):
+        params = self.setup.space.to_constrained(u)
+        lens, src, ps = self.setup.build(params)
+        res = log_likelihood(self.problem, data, lens, src, ps, positions=self.positions)
+        prior = 0.5 * jnp.sum(((u - self.u_ref) / self.prior_width) ** 2) \
+            + self.setup.gauge_penalty(u, self.u_ref)
+        return -res.log_likelihood + prior
 
 
 def loss_function(model, problem: CutoutProblem, *, positions: ImagePositions | None = None,
-                  prior_width: float = 10.0, u_ref=None):
-    """The loss ``fn(u, data) = -log L + weak prior`` of unconstrained parameters ``u`` and
-    one (non-batched) :class:`CutoutData`, as a plain function (not compiled)."""
-    u_ref = jnp.zeros(model.space.size) if u_ref is None else jnp.asarray(u_ref)
-
-    def fn(u, data: CutoutData):
-        return _loss_u(model, problem, positions, prior_width, u_ref, u, data.data,
-                       data.solve_variance, data.fixed_variance, data.noise)
-
-    return fn
+                  prior_width: float = DEFAULT_PRIOR_WIDTH, u_ref=None) -> Objective:
+    """The :class:`Objective` of ``model`` (``u_ref`` default zeros): ``fn(u, data)``."""
+    u_ref = jnp.zeros(model.space.size) if u_ref is None else u_ref
+    return Objective(model, problem, positions, u_ref, prior_width)
 
 
 @eqx.filter_jit
+def value_and_grad(objective: Objective, u, data: CutoutData):
+    """``(loss, gradient)`` of ``objective`` at ``u`` (compiled once per structure)."""
+    return jax.value_and_grad(objective)(u, data)
+
+
+def _loss_u(model, problem, positions, prior_width, u_ref, u, d, var, fixed, noise):
+    """The loss with the former positional arguments (kept for benchmark scripts)."""
+    return Objective(model, problem, positions, u_ref, prior_width)(
+        u, CutoutData(d, var, noise, fixed))
+
+
 def _value_and_grad(model, problem, positions, prior_width, u_ref, u, d, var, fixed, noise):
-    return jax.value_and_grad(_loss_u, argnums=5)(model, problem, positions, prior_width, u_ref,
-                                                  u, d, var, fixed, noise)
+    """:func:`value_and_grad` with the former positional arguments."""
+    return value_and_grad(Objective(model, problem, positions, u_ref, prior_width), u,
+                          CutoutData(d, var, noise, fixed))
 
 
 def fd_hessian_of(grad_fn, u, step: float = 1e-4) -> np.ndarray:
@@ -97,16 +130,15 @@ def fd_hessian_of(grad_fn, u, step: float = 1e-4) -> np.ndarray:
     return 0.5 * (hess + hess.T)
 
 
-def fd_hessian(args, u, step: float = 1e-4) -> tuple[float, np.ndarray]:
-    """``(loss(u), Hessian)`` of the optimiser's loss by central differences of its compiled
-    gradient (:func:`fd_hessian_of`; compiling ``jax.hessian`` of the likelihood costs ~50 s
-    on 2 cores, the gradient, which the optimiser needs anyway, ~15 s). ``args``: the loss
-    arguments (``u`` among them, replaced)."""
-    rest = args[6:]
-    loss0, _ = _value_and_grad(*args[:5], jnp.asarray(u, jnp.float64), *rest)
+def fd_hessian(objective: Objective, data: CutoutData, u,
+               step: float = 1e-4) -> tuple[float, np.ndarray]:
+    """``(loss(u), Hessian)`` of ``objective`` on one data set by central differences of its
+    compiled gradient (:func:`fd_hessian_of`; compiling ``jax.hessian`` of the likelihood
+    costs ~50 s on 2 cores, the gradient, which the optimiser needs anyway, ~15 s)."""
+    loss0, _ = value_and_grad(objective, jnp.asarray(u, jnp.float64), data)
 
     def grad_fn(v):
-        return _value_and_grad(*args[:5], v, *rest)[1]
+        return value_and_grad(objective, v, data)[1]
 
     return float(loss0), fd_hessian_of(grad_fn, u, step)
 
@@ -125,8 +157,10 @@ class _Batch(eqx.Module):
     """The minimiser's output, arrays of shape (n_real, n_starts, ...)."""
 
     u: Array
+    z: Array
     loss: Array
-    converged: Array
+    success: Array
+    grad_norm: Array
     num_steps: Array
 
 
@@ -136,12 +170,15 @@ TRACE_COUNT: collections.Counter = collections.Counter()
 
 
 @eqx.filter_jit
-def _minimise_batch(model, problem, positions, prior_width, u_ref, u_c, t_mat, z0, d, var,
-                    fixed, noise, rtol, atol, max_steps: int, batch_size: int):
-    TRACE_COUNT[type(model).__name__] += 1
+def _minimise_batch(objective: Objective, u_c, t_mat, z0, d, var, fixed, noise, rtol, atol,
+                    max_steps: int, batch_size: int):
+    """BFGS of every (realisation, start) pair: ``z0`` (n_real * n_starts, n) whitened
+    starts, realisation-major; ``d``, ``var``, ``fixed`` the batched data arrays."""
+    TRACE_COUNT[type(objective.setup).__name__] += 1
+
     def fn(z, args):
-        return _loss_u(model, problem, positions, prior_width, u_ref, u_c + t_mat @ z, *args,
-                       noise)
+        d1, v1, f1 = args
+        return objective(u_c + t_mat @ z, CutoutData(d1, v1, noise, f1))
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
 
@@ -150,13 +187,16 @@ def _minimise_batch(model, problem, positions, prior_width, u_ref, u_c, t_mat, z
         sol = optx.minimise(fn, solver, z_start, args, max_steps=max_steps, throw=False)
         loss = fn(sol.value, args)
         ok = (sol.result == optx.RESULTS.successful) & jnp.isfinite(loss)
-        return _Batch(u_c + t_mat @ sol.value, loss, ok, sol.stats["num_steps"])
+        # the gradient at the last accepted point (the solver's own, no extra evaluation)
+        g = jnp.sqrt(jnp.sum(sol.state.f_info.grad ** 2))
+        return _Batch(u_c + t_mat @ sol.value, sol.value, loss, ok, g, sol.stats["num_steps"])
 
-    n_real, n_starts = d.shape[0], z0.shape[0]
+    n_real = d.shape[0]
+    n_starts = z0.shape[0] // n_real
 
     def member(i):  # fit i of the flattened (realisation, start) grid
         r = i // n_starts
-        return one(z0[i % n_starts], d[r], var[r], None if fixed is None else fixed[r])
+        return one(z0[i], d[r], var[r], None if fixed is None else fixed[r])
 
     out = jax.lax.map(member, jnp.arange(n_real * n_starts), batch_size=batch_size)
     return jax.tree.map(lambda a: a.reshape(n_real, n_starts, *a.shape[1:]), out)
@@ -165,18 +205,55 @@ def _minimise_batch(model, problem, positions, prior_width, u_ref, u_c, t_mat, z
 def default_batch_size() -> int:
     """Fits run together (vmapped) per iteration of the loop over (realisation, start) pairs
     by default: 1 on CPU (a vmapped BFGS while loop runs every member until the slowest has
-    stopped: the 30-realisation CAB benchmark ran in 114-116 s vmapped, 46-51 s one by one,
-    on 2 cores), all at once (0) on an accelerator, where the batch is what fills the device."""
+    stopped), all at once (0) on an accelerator, where the batch is what fills the device."""
     return 1 if jax.default_backend() == "cpu" else 0
+
+
+@dataclasses.dataclass(frozen=True)
+class BFGSOptions:
+    """The solver configuration of :func:`minimise`: ``rtol`` (relative) and ``atol`` (sigma
+    units of the whitened coordinates) of optimistix's Cauchy test on the step and the loss
+    change; ``max_steps``; ``gtol``: the largest whitened gradient norm of a converged fit;
+    ``restarts``: fresh BFGS runs of a fit that stopped with a larger gradient (module
+    docstring); ``batch_size``: how many of the ``n_real x n_starts`` fits advance together
+    (vmapped) in the compiled loop over them (``jax.lax.map``), 0 all at once, None
+    :func:`default_batch_size` (1 on CPU, 0 on an accelerator)."""
+
+    rtol: float = 1e-8
+    atol: float = 1e-5
+    max_steps: int = 500
+    gtol: float = DEFAULT_GTOL
+    restarts: int = 1
+    batch_size: int | None = None
+
+    def __post_init__(self):
+        if not is_int(self.max_steps) or self.max_steps < 1:
+            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+        if self.batch_size is not None and (not is_int(self.batch_size) or self.batch_size < 0):
+            raise ValueError(f"batch_size must be an integer >= 0 (0: all fits at once), got "
+                             f"{self.batch_size!r}")
+        if not is_int(self.restarts) or self.restarts < 0:
+            raise ValueError(f"restarts must be an integer >= 0, got {self.restarts!r}")
+        for name in ("rtol", "atol", "gtol"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
+                raise ValueError(f"{name} must be a number >= 0, got {v!r}")
+
+    @property
+    def loop_batch_size(self) -> int:
+        """``batch_size`` with None resolved (a Python int: static in the compiled call)."""
+        return default_batch_size() if self.batch_size is None else int(self.batch_size)
 
 
 @dataclasses.dataclass(frozen=True)
 class Optimisation:
     """Raw result of :func:`minimise`: ``u`` (n_real, n_starts, n) unconstrained optima,
-    ``loss``, ``converged``, ``num_steps`` (n_real, n_starts), ``best`` (n_real,) index of the
+    ``loss``, ``converged``, ``num_steps`` (summed over restarts), ``grad_norm`` (the
+    whitened gradient norm at the end) (n_real, n_starts); ``best`` (n_real,) index of the
     best start, ``u_starts`` (n_starts, n), ``loss_start`` (loss of the guess on the first
     data set), ``compile_s``, ``run_s`` (wall seconds; compile includes the Hessian's),
-    ``whiten`` the preconditioner ``(T, T_inv)`` used (pass it back to repeat a fit)."""
+    ``whiten`` the preconditioner ``(T, T_inv)`` used (pass it back to repeat a fit),
+    ``n_restarted`` how many fits were restarted."""
 
     u: np.ndarray
     loss: np.ndarray
@@ -188,6 +265,8 @@ class Optimisation:
     compile_s: float
     run_s: float
     whiten: tuple[np.ndarray, np.ndarray]
+    grad_norm: np.ndarray | None = None
+    n_restarted: int = 0
 
     @property
     def u_best(self) -> np.ndarray:
@@ -200,6 +279,10 @@ class Optimisation:
     @property
     def converged_best(self) -> np.ndarray:
         return self.converged[np.arange(self.converged.shape[0]), self.best]
+
+    @property
+    def grad_norm_best(self) -> np.ndarray:
+        return self.grad_norm[np.arange(self.grad_norm.shape[0]), self.best]
 
 
 def make_starts(space, u_guess, t_mat, n_starts: int, key, *, jitter: float = 1.0,
@@ -234,46 +317,44 @@ def _as_batch(data: CutoutData):
 def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
              positions: ImagePositions | None = None, n_starts: int = 1, key=None,
              jitter: float = 1.0, scale_range: tuple[float, float] = (1 / 3, 3.0),
-             prior_width: float = 10.0, rtol: float = 1e-8, atol: float = 1e-5,
-             max_steps: int = 500, whiten=None, u_starts=None, u_ref=None,
-             scales: Sequence[str] = SOURCE_SCALES, batch_size: int | None = None) -> Optimisation:
-    """Minimise the loss of ``model`` from the guess ``params0`` (constrained, validated) on
-    every realisation of ``data`` (batched or not) and every start, in one compiled call.
+             prior_width: float = DEFAULT_PRIOR_WIDTH, whiten=None, u_starts=None,
+             u_ref=None, scales: Sequence[str] = SOURCE_SCALES,
+             solver: BFGSOptions | None = None, **solver_options) -> Optimisation:
+    """Minimise the :class:`Objective` of ``model`` from the guess ``params0`` (constrained,
+    validated) on every realisation of ``data`` (batched or not) and every start, in one
+    compiled call; returns an :class:`Optimisation`.
 
-    ``whiten``: ``(T, T_inv)`` to reuse (e.g. the same preconditioner for separate fits);
-    default from the Hessian at the guess on the first data set. ``atol`` is in sigma units
-    of the whitened coordinates, ``rtol`` relative (optimistix's Cauchy criterion on the
-    parameters and the loss). ``u_starts``: explicit unconstrained starts ``(n_starts, n)``
-    (e.g. :func:`jaxcab.fit.global_search.spread_starts`) instead of :func:`make_starts`
-    around the guess; the guess stays the preconditioner's centre and ``u_ref``. Returns an
-    :class:`Optimisation`. ``u_ref``: the centre of the weak prior (default the guess).
+    ``solver``: a :class:`BFGSOptions`, or its fields as keywords (``rtol``, ``atol``,
+    ``max_steps``, ``gtol``, ``restarts``, ``batch_size``). ``whiten``: ``(T, T_inv)`` to
+    reuse (e.g. the same preconditioner for separate fits); default from the Hessian at the
+    guess on the first data set. ``u_starts``: explicit unconstrained starts
+    ``(n_starts, n)`` (e.g. :func:`jaxcab.fit.global_search.spread_starts`) instead of
+    :func:`make_starts` around the guess; the guess stays the preconditioner's centre.
+    ``u_ref``: the centre of the weak prior (default the guess), ``prior_width`` its width.
     ``scales``: the parameters :func:`make_starts` spreads over ``scale_range``.
-    ``batch_size``: how many of the ``n_real x n_starts`` fits advance together (vmapped) in
-    the compiled loop over them (``jax.lax.map``); 0: all at once; default
-    :func:`default_batch_size` (1 on CPU, 0 on an accelerator).
     """
-    if n_starts < 1 or max_steps < 1:
-        raise ValueError(f"n_starts and max_steps must be >= 1, got {n_starts}, {max_steps}")
-    batch_size = default_batch_size() if batch_size is None else batch_size
-    if not is_int(batch_size) \
-            or batch_size < 0:
-        raise ValueError(f"batch_size must be an integer >= 0 (0: all fits at once), got "
-                         f"{batch_size!r}")
-    batch_size = int(batch_size)  # static in the compiled call (a numpy integer would trace)
+    if solver is None:
+        solver = BFGSOptions(**solver_options)
+    elif solver_options:
+        solver = dataclasses.replace(solver, **solver_options)
+    if not is_int(n_starts) or n_starts < 1:
+        raise ValueError(f"n_starts must be an integer >= 1, got {n_starts!r}")
+    batch_size = solver.loop_batch_size
     key = jax.random.PRNGKey(0) if key is None else key
     space = model.space
     u_c = space.to_unconstrained(params0)
     u_ref = u_c if u_ref is None else jnp.asarray(u_ref, jnp.float64)
+    objective = Objective(model, problem, positions, u_ref, prior_width)
     d, var, fixed = _as_batch(data)
     f0 = None if fixed is None else fixed[0]
+    data0 = CutoutData(d[0], var[0], data.noise, f0)
     t0 = time.perf_counter()
-    largs = (model, problem, positions, prior_width, u_ref, u_c, d[0], var[0], f0, data.noise)
     if whiten is None:
-        loss0, hess = fd_hessian(largs, u_c)
+        loss0, hess = fd_hessian(objective, data0, u_c)
         t_mat, t_inv = whitening(hess, prior_width)
     else:
         t_mat, t_inv = (np.asarray(a, dtype=float) for a in whiten)
-        loss0 = float(_value_and_grad(*largs)[0])
+        loss0 = float(value_and_grad(objective, u_c, data0)[0])
     if not np.isfinite(loss0):
         raise ValueError(f"the loss at the initial guess is not finite ({loss0})")
     t_hess = time.perf_counter() - t0
@@ -285,19 +366,36 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
         if u_starts.shape != (n_starts, space.size) or not np.all(np.isfinite(u_starts)):
             raise ValueError(f"u_starts must be finite of shape {(n_starts, space.size)}, got "
                              f"{u_starts.shape}")
-    z0 = jnp.asarray((u_starts - np.asarray(u_c)[None]) @ t_inv.T)
+    n_real = d.shape[0]
+    z0 = np.tile((u_starts - np.asarray(u_c)[None]) @ t_inv.T, (n_real, 1))
     # rtol, atol as arrays: traced, so changing them does not recompile
-    args = (model, problem, positions, prior_width, u_ref, u_c, jnp.asarray(t_mat), z0, d,
-            var, fixed, data.noise, jnp.asarray(rtol, jnp.float64),
-            jnp.asarray(atol, jnp.float64), max_steps, batch_size)
+    rest = (d, var, fixed, data.noise, jnp.asarray(solver.rtol, jnp.float64),
+            jnp.asarray(solver.atol, jnp.float64), int(solver.max_steps), batch_size)
+    head = (objective, u_c, jnp.asarray(t_mat))
     t0 = time.perf_counter()
-    compiled = _minimise_batch.lower(*args).compile()
+    compiled = _minimise_batch.lower(*head, jnp.asarray(z0), *rest).compile()
     t_compile = time.perf_counter() - t0 + t_hess
     t0 = time.perf_counter()
-    out = jax.block_until_ready(compiled(*args))
+    out = jax.tree.map(np.asarray, jax.block_until_ready(compiled(*head, jnp.asarray(z0),
+                                                                  *rest)))
+    u, z, loss, success = out.u, out.z, out.loss, out.success
+    grad_norm, steps = out.grad_norm, out.num_steps
+    n_restarted = 0
+    for _ in range(solver.restarts):
+        stalled = success & (grad_norm > solver.gtol)
+        if not np.any(stalled):
+            break
+        n_restarted += int(stalled.sum())
+        again = jax.tree.map(np.asarray, jax.block_until_ready(
+            compiled(*head, jnp.asarray(z.reshape(-1, z.shape[-1])), *rest)))
+        pick = stalled[..., None]
+        u, z = np.where(pick, again.u, u), np.where(pick, again.z, z)
+        loss = np.where(stalled, again.loss, loss)
+        success = np.where(stalled, again.success, success)
+        grad_norm = np.where(stalled, again.grad_norm, grad_norm)
+        steps = np.where(stalled, steps + again.num_steps, steps)
     t_run = time.perf_counter() - t0
-    loss = np.asarray(out.loss)
+    converged = success & (grad_norm <= solver.gtol)
     best = np.argmin(np.where(np.isfinite(loss), loss, np.inf), axis=1)
-    return Optimisation(np.asarray(out.u), loss, np.asarray(out.converged),
-                        np.asarray(out.num_steps), best, u_starts, loss0, t_compile, t_run,
-                        (t_mat, t_inv))
+    return Optimisation(u, loss, converged, steps, best, u_starts, loss0, t_compile, t_run,
+                        (t_mat, t_inv), grad_norm, n_restarted)

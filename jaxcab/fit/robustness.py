@@ -13,18 +13,8 @@ shapelet order 12 instead of 5, the source model) and returns the shifts of the
 predictions, plus :func:`robust_covariance`: the base covariance with each variant's shift
 added as one systematic direction, ``Sigma_0 + sum_v d_v d_v^T`` with ``d_v = F_v - F_0``.
 
-Measured on the 9 full-resolution multipole mocks (far side left out). Noiseless images: on
-the fold of seed 15 the base error (0.22 in F03, image 0) is the source model's: with a
-Sérsic host the same lens gives 0.037, and n_max 8 / 12 give 0.11 / 0.064, while 24-pixel
-cutouts leave it at 0.25. On the cusp of seed 14 it is the cutout's: 0.14 at 40 px, 0.095 at
-24 px, while n_max 12 leaves 0.18. The fold's error does not show in the chi² (order 5 -> 12
-gains 31 on 5442 noiseless pixels, and costs 602 in BIC: :mod:`jaxcab.fit.source_order`), so
-a variant refit, not a goodness of fit, is what reveals it. On the noisy data (30
-realisations; the n_max 12 variant with 10) the base has 2/9 mocks beyond 3 sigma of the
-truth, the robust covariance with both default variants 0/9 (largest 2.4 sigma); the fold's
-n_max 12 shift is 3.7 combined sigma. On the subhalo mocks the same check moves the
-predictions too (a subhalo perturbs the arc locally), so it costs detections:
-``examples/results/README.md`` §11.
+
+Measurements: ``examples/results/README.md`` §11 and §12.
 """
 
 from __future__ import annotations
@@ -36,10 +26,12 @@ from collections.abc import Mapping
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from jaxcab.fit.results import CABResult, fit_cab
-from jaxcab.fit.sample import DEFAULT_SIGMA_S
+from jaxcab.fit._inputs import with_cutout_size
+from jaxcab.fit.cab import fit_cab
+from jaxcab.fit.results import CABResult
 from jaxcab.mocks import Mock
 from jaxcab.observation import Observation
+from jaxcab.stats import DEFAULT_SIGMA_S
 
 #: the default variants of :func:`cab_robustness_check`: options of :func:`fit_cab` plus
 #: ``cutout_size`` (default side in pixels, :func:`~jaxcab.fit.cutout_check.with_cutout_size`)
@@ -98,8 +90,6 @@ class RobustnessCheck:
 
 
 def _variant_data(mock_or_data, options: dict, min_size: int):
-    from jaxcab.fit.cutout_check import with_cutout_size
-
     options = dict(options)
     size = options.pop("cutout_size", None)
     if size is not None:

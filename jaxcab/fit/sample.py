@@ -12,24 +12,18 @@ The target, on the unconstrained parameters ``u`` of the set-up's
 ``log L`` is :func:`~jaxcab.likelihood.log_likelihood` plus the image-position term when
 ``positions`` is given (the macromodel), with the linear amplitudes solved at every step: the
 profile likelihood, lenstronomy's default in its samplers (``source_marg=False``).
-``marginalize=True`` integrates the amplitudes out under a flat prior instead (adds
-``-1/2 log det(A W A^T)``). It is not the default because that term makes NUTS diverge: on the
-small macromodel mock of tests/test_fit.py, 10 of 200 draws diverged with it and the
-acceptance fell to 0.55, none diverged without it (acceptance 0.90), at equal flux-ratio
-sigmas (within 15%). The log det grows without bound as the Sérsic and shapelet columns become
-collinear (the ridge of :mod:`~jaxcab.likelihood.linear` caps it), so its surface has sharp
-features along the source-shape parameters. With the default ``log_prior`` the prior is flat
-in the constrained parameters inside the transforms' domains (q < 1, 0.5 < n < 8, ...). The
-weak Gaussian in ``u`` (same ``prior_width`` and ``u_ref`` as the optimiser's loss,
-:mod:`~jaxcab.fit.optimise`) keeps the posterior proper along exactly flat directions (the
-CAB's mass-sheet-like rescaling of the stretches with the source size, where a flat prior
-times the log-transform's Jacobian ``exp(u)`` would drift to infinity). The sampler's
-default ``prior_width`` is 1 (the optimiser's is 10): measured on the small CAB mock of
-tests/test_sample.py, at 10 NUTS wanders along the flat directions (sigma ~ 9 units), the
-step size collapses to 0.015 and 40% of the draws diverge; at 1 the step size is 0.08, no
-draw diverges, split R-hat < 1.05 and the flux-ratio sigmas match the inverse-Hessian ones
-within 0.92-1.18 (the flux ratios do not depend on those directions; the Laplace sigma of F
-changes by < 10% between the two widths).
+``marginalize=True`` integrates the amplitudes out under a flat prior instead (adds ``-1/2 log
+det(A W A^T)``). It is not the default because that term makes NUTS diverge
+(``examples/results/README.md`` §12). The log det grows without bound as the Sérsic and
+shapelet columns become collinear (the ridge of :mod:`~jaxcab.likelihood.linear` caps it), so
+its surface has sharp features along the source-shape parameters. With the default
+``log_prior`` the prior is flat in the constrained parameters inside the transforms' domains (q
+< 1, 0.5 < n < 8, ...). The weak Gaussian in ``u`` (same ``prior_width`` and ``u_ref`` as the
+optimiser's loss, :mod:`~jaxcab.fit.optimise`) keeps the posterior proper along exactly flat
+directions (the CAB's mass-sheet-like rescaling of the stretches with the source size, where a
+flat prior times the log-transform's Jacobian ``exp(u)`` would drift to infinity). The
+sampler's default ``prior_width`` is 1 (the optimiser's is 10: at 10 NUTS wanders along the
+flat directions; ``examples/results/README.md`` §12).
 
 Preconditioning: NUTS runs in whitened coordinates ``z``, ``u = u_best + T z`` with
 ``T T^T ~ H^-1`` (the optimiser's :func:`~jaxcab.fit.optimise.whitening`) from the Hessian
@@ -65,9 +59,8 @@ import numpy as np
 from blackjax.diagnostics import effective_sample_size, potential_scale_reduction
 from jaxtyping import Array, Float
 
-from jaxcab.fit.models import CABModel, MacroModel, cab_magnifications
 from jaxcab.fit.optimise import fd_hessian_of, whitening
-from jaxcab.lensing import magnification
+from jaxcab.fit.setups import AbstractSetup
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.positions import ImagePositions
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
@@ -86,6 +79,9 @@ def log_density(model, problem: CutoutProblem, data: CutoutData, *,
     """``log p(u)`` of the module docstring for one (non-batched) :class:`CutoutData`, as a
     plain (not compiled) function of the flat unconstrained vector ``u``. ``marginalize``:
     the amplitudes integrated out (flat prior) instead of profiled."""
+    if not isinstance(model, AbstractSetup):
+        raise TypeError(f"model must be a fit set-up (MacroModel or CABModel), got "
+                        f"{type(model).__name__}")
     if data.batched:
         raise ValueError("log_density needs one data set, not a batch of realisations")
     space = model.space
@@ -102,16 +98,6 @@ def log_density(model, problem: CutoutProblem, data: CutoutData, *,
         return jnp.where(jnp.isfinite(lp), lp, -jnp.inf)  # NUTS rejects, never propagates NaN
 
     return fn
-
-
-def magnifications(model, params) -> Array:
-    """|mu| (..., 4) of the set-up's images: the macro lens at the point-source positions, or
-    ``|lambda_rad lambda_tan|`` of each CAB model at theta0."""
-    if isinstance(model, CABModel):
-        return cab_magnifications(params)
-    if isinstance(model, MacroModel):
-        return jnp.abs(magnification(model.lens(params), params["ps_x"], params["ps_y"]))
-    raise TypeError(f"model must be a MacroModel or CABModel, got {type(model).__name__}")
 
 
 # ------------------------------------------------------------------------------ kernels
@@ -312,7 +298,7 @@ def sample_posterior(model, problem: CutoutProblem, data: CutoutData, params_bes
         chunk_size=chunk_size, max_num_doublings=max_num_doublings, progress=progress)
     u = np.asarray(u_best)[None] + chain.position @ np.asarray(t_mat).T
     params = jax.vmap(space.to_constrained)(jnp.asarray(u))
-    mu = np.asarray(jax.jit(jax.vmap(lambda p: magnifications(model, p)))(params))
+    mu = np.asarray(jax.jit(jax.vmap(model.magnifications))(params))
     fr = np.asarray(log_flux_ratios(mu))
     ess_f, rhat_f = split_diagnostics(fr)
     ess_u, rhat_u = split_diagnostics(u)
@@ -325,60 +311,3 @@ def sample_posterior(model, problem: CutoutProblem, data: CutoutData, params_bes
         step_size=float(parameters["step_size"]), ess_F=ess_f, rhat_F=rhat_f, ess_u=ess_u,
         rhat_u=rhat_u, warmup_s=times["warmup_s"], sample_s=times["sample_s"],
     )
-
-
-# ------------------------------------------------------------------ uncertainty budgets
-#: the paper's baseline systematic budget (Table tab:sys_uncert, 2" cutouts, 80 mas PSF,
-#: 50 mas pixels): sigma_s = 0.030 and PCC = c² / sigma_s² = 0.24. Re-estimate both with
-#: high-SNR mocks of your own set-up (:func:`jaxcab.stats.systematic_covariance`).
-DEFAULT_SIGMA_S = 0.030
-DEFAULT_PCC = 0.24
-
-
-def macro_uncertainty(posterior: Posterior) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(covariance, sigma, std)`` of a macromodel's flux ratios: the (6, 6) covariance of
-    the posterior draws, ``sigma`` the half-width of the central 50% credible interval (the
-    paper's macromodel sigma_ij, §4: not rescaled to a Gaussian sigma) and the std."""
-    return posterior.covariance, posterior.half_width_50, posterior.std
-
-
-@dataclasses.dataclass(frozen=True)
-class CABUncertainty:
-    """The CAB budget (Appendix C): ``sigma_stat`` = Sigma_stat (6, 6), ``stat_kind``
-    ("mcmc": Sigma_MCMC / N_s, or "empirical": the covariance of the realisations),
-    ``sigma_sys`` = Sigma_sys (6, 6) from ``(sigma_s, c)``, ``covariance`` their sum,
-    ``sigma`` (6,) ``sqrt(diag(covariance))``."""
-
-    covariance: np.ndarray
-    sigma: np.ndarray
-    sigma_stat: np.ndarray
-    sigma_sys: np.ndarray
-    stat_kind: str
-    sigma_s: float
-    c: float
-
-
-def cab_uncertainty(per_realization: Float[np.ndarray, "n_s 6"],
-                    mcmc_covariance: Float[np.ndarray, "6 6"] | None, *,
-                    sigma_s: float = DEFAULT_SIGMA_S, c: float | None = None,
-                    max_ratio: float = 3.0) -> CABUncertainty:
-    """Sigma_stat + Sigma_sys of the CAB estimator (Appendix C). ``per_realization``: the
-    converged realisations' log flux ratios; ``mcmc_covariance``: Sigma_MCMC of one
-    realisation's posterior (None: the empirical covariance, which needs N_s >= 2); Sigma_stat
-    by :func:`jaxcab.stats.statistical_covariance` (Sigma_MCMC / N_s, or the empirical
-    fallback), for N_s = 1 Sigma_MCMC itself. ``c`` defaults to ``sqrt(DEFAULT_PCC) sigma_s``."""
-    from jaxcab.stats import statistical_covariance, systematic_covariance_matrix
-
-    if not sigma_s >= 0:
-        raise ValueError(f"sigma_s must be >= 0, got {sigma_s!r}")
-    c = float(np.sqrt(DEFAULT_PCC) * sigma_s) if c is None else float(c)
-    per = np.asarray(per_realization, dtype=float)
-    mcmc = None if mcmc_covariance is None else np.asarray(mcmc_covariance, dtype=float)
-    if (mcmc is not None and per.ndim == 2 and per.shape[0] == 1 and per.shape[1] == 6
-            and mcmc.shape == (6, 6)):
-        stat, kind = mcmc, "mcmc"
-    else:
-        stat, kind = statistical_covariance(per, mcmc, max_ratio=max_ratio)
-    sys = systematic_covariance_matrix(sigma_s, c)
-    cov = stat + sys
-    return CABUncertainty(cov, np.sqrt(np.diag(cov)), stat, sys, kind, float(sigma_s), c)

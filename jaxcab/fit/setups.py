@@ -8,7 +8,7 @@
   positions), per-cutout stretches, curvature, direction and dtan_lambda_tan; one shared
   source as above.
 
-CAB shift alpha0 (a choice, see the brief): alpha0_k = theta_k - beta_q with a *fixed* quasar
+CAB shift alpha0 (a choice): alpha0_k = theta_k - beta_q with a *fixed* quasar
 source position beta_q (``CABModel.quasar_source``). Then every quasar image maps exactly to
 beta_q (the lens equation holds by construction, the image-position term vanishes), and
 beta_q is not fitted because of the prismatic degeneracy: moving beta_q and the source centre
@@ -39,6 +39,7 @@ Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 
 import equinox as eqx
@@ -60,7 +61,7 @@ from jaxcab.fit.transforms import (
     ellipticity_from_q_phi,
     q_phi_from_ellipticity,
 )
-from jaxcab.lensing import curved_arc_quantities, ray_shoot
+from jaxcab.lensing import curved_arc_quantities, magnification, ray_shoot
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
@@ -70,6 +71,7 @@ from jaxcab.mass.curved_arc import CurvedArcSIE
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
+from jaxcab.stats import log_flux_ratios
 
 MULTIPOLE_ORDERS = (1, 3, 4)
 T_RANGE = (0.1, 1.9)
@@ -167,8 +169,8 @@ def with_lens_light(model, params: Params, components):
     ``n_lens_light = len(components)`` and the lens-light entries
     (:func:`lens_light_params`) added to ``params`` (e.g. a mock's
     ``settings["lens_light"]`` for ``init="truth"``-style tests)."""
-    if not isinstance(model, MacroModel | CABModel):
-        raise ValueError(f"model must be a MacroModel or CABModel, got {type(model).__name__}")
+    if not isinstance(model, AbstractSetup):
+        raise TypeError(f"model must be a MacroModel or CABModel, got {type(model).__name__}")
     entries = lens_light_params(components)
     n = int(entries["lens_light_R_sersic"].shape[0])
     base = {k: v for k, v in params.items() if not k.startswith("lens_light_")}
@@ -198,7 +200,43 @@ def source_params(R_sersic, n_sersic, q, phi, center_x, center_y, beta_shapelets
     }
 
 
-class MacroModel(eqx.Module):
+class AbstractSetup(eqx.Module):
+    """A fit set-up: a pure map from named constrained parameters to the likelihood's
+    models, which also owns its predictions. Subclasses give ``space`` (the parameters and
+    their transforms), ``lens(params)`` and ``magnifications(params)``, and the static fields
+    ``n_max`` (the source's shapelet order) and ``n_lens_light`` (lens-light components;
+    fields of the subclasses, not declared here, so that each keeps its field order)."""
+
+    @property
+    @abc.abstractmethod
+    def space(self) -> ParameterSpace:
+        """The :class:`~jaxcab.fit.transforms.ParameterSpace` of the set-up."""
+
+    @abc.abstractmethod
+    def lens(self, params: Params):
+        """The lens of the likelihood."""
+
+    @abc.abstractmethod
+    def magnifications(self, params: Params) -> Float[Array, " n_images"]:
+        """|mu| of each image (one parameter point, not a batch)."""
+
+    def log_flux_ratios(self, params: Params) -> Float[Array, " 6"]:
+        """``[F01, F02, F03, F12, F13, F23]`` = ln|mu_i| - ln|mu_j| (one parameter point)."""
+        return log_flux_ratios(self.magnifications(params))
+
+    def gauge_penalty(self, u, u_ref):
+        """A penalty on exactly flat directions of the loss, 0 unless the set-up has one."""
+        return jnp.zeros(())
+
+    def build(self, params: Params):
+        """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`
+        (``source_light`` a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` with
+        lens light)."""
+        return (self.lens(params), build_light(params, self.n_max, self.n_lens_light),
+                build_point_sources(params))
+
+
+class MacroModel(AbstractSetup):
     """EPL + shear (+ multipoles m = 1, 3, 4 with ``multipoles=True``), Sérsic + shapelets
     (``n_max``) source, ``n_images`` free point sources. :meth:`build` maps a parameter dict
     (names in the module docstring) to ``(lens, source_light, point_sources)``."""
@@ -227,10 +265,6 @@ class MacroModel(eqx.Module):
                 shapes[f"multipole_{m}"] = (2,)
         return ParameterSpace.create(tr, shapes)
 
-    def gauge_penalty(self, u, u_ref):
-        """No exact degeneracy to fix (see :meth:`CABModel.gauge_penalty`): 0."""
-        return jnp.zeros(())
-
     def lens(self, params: Params):
         q, phi = q_phi_from_ellipticity(params["e_lens"])
         cx, cy = params["center_lens"][0], params["center_lens"][1]
@@ -243,12 +277,9 @@ class MacroModel(eqx.Module):
                                                   cx, cy)
         return lens
 
-    def build(self, params: Params):
-        """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`
-        (``source_light`` a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` with
-        lens light)."""
-        return (self.lens(params), build_light(params, self.n_max, self.n_lens_light),
-                build_point_sources(params))
+    def magnifications(self, params: Params) -> Float[Array, " n_images"]:
+        """|mu| of the lens at the point-source positions."""
+        return jnp.abs(magnification(self.lens(params), params["ps_x"], params["ps_y"]))
 
 
 def macro_params(lens_params, source: Params, x_images, y_images, *, multipoles: bool) -> Params:
@@ -296,7 +327,7 @@ def _as_float_array(v) -> Array:
     return jnp.asarray(v, jnp.float64)
 
 
-class CABModel(eqx.Module):
+class CABModel(AbstractSetup):
     """Four (``n_images``) :class:`~jaxcab.mass.curved_arc.CurvedArcSIE`, one per cutout, with
     theta0 at the point-source positions and ``alpha0_k = theta_k - quasar_source`` (see the
     module docstring), and one shared Sérsic + shapelets source.
@@ -376,12 +407,10 @@ class CABModel(eqx.Module):
         )
         return PerCutout(cab)
 
-    def build(self, params: Params):
-        """``(PerCutout lens, source_light, point_sources)`` for the likelihood (with lens
-        light, ``source_light`` is a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight`:
-        one global lens light evaluated in every cutout's sky coordinates)."""
-        return (self.lens(params), build_light(params, self.n_max, self.n_lens_light),
-                build_point_sources(params))
+    def magnifications(self, params: Params) -> Float[Array, " n_images"]:
+        """|mu_k| = |lambda_rad lambda_tan| of each cutout's model at theta0 (paper Eq.
+        mag_CAB). With lens light one global lens light is evaluated in every cutout."""
+        return cab_magnifications(params)
 
 
 def cab_model_from_lens(lens, x_images, y_images, source: Params, *, n_max: int = 5,

@@ -7,14 +7,8 @@ returns ``BIC = chi² + k ln N``: chi² of the imaging likelihood at the best fi
 profiled), ``k`` the non-linear parameters plus the linear amplitudes (Sérsic, shapelets,
 point sources, lens light), ``N`` the likelihood pixels.
 
-Measured on the fold of seed 15 of the full-resolution multipole suite (far side left out,
-5442 pixels; see :mod:`jaxcab.fit.robustness`), whose CAB flux-ratio error comes from the
-source model: at orders 3 / 5 / 8 / 12 the noiseless image gives chi² 49.9 / 34.4 / 10.5 / 3.0
-and max |Delta F| 0.13 / 0.22 / 0.11 / 0.06, the observed (noisy) image chi² 5342 / 5305 /
-5254 / 5167, and on both the BIC is lowest at order 3 (order 12 is 522 higher on the data:
-each amplitude costs ln N = 8.6). The BIC picks the simplest source that fits the data to the
-noise; it cannot tell that a source model biases the flux ratios (the variant refit of
-:func:`~jaxcab.fit.robustness.cab_robustness_check` can).
+
+Measurements: ``examples/results/README.md`` §12.
 """
 
 from __future__ import annotations
@@ -26,10 +20,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcab._checks import is_int
-from jaxcab.fit.results import _excluded, _problem_and_data, fit_cab
+from jaxcab.fit._inputs import fit_inputs
+from jaxcab.fit.cab import _excluded, fit_cab
 from jaxcab.likelihood import log_likelihood
 from jaxcab.likelihood.design import n_linear
-from jaxcab.likelihood.problem import exclude_pixels
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,9 +55,9 @@ def source_order_bic(mock_or_data, orders: Sequence[int] = (3, 5, 8, 12), init="
             is_int(o) and o >= 0 for o in orders):
         raise ValueError(f"orders must be at least two distinct integers >= 0, got {orders}")
     img = np.asarray(mock_or_data.data if image is None else image, dtype=float)
-    mock, problem, data = _problem_and_data(mock_or_data, img)
-    if exclude is not None:
-        problem = exclude_pixels(problem, _excluded(mock, init, exclude))
+    mask = None if exclude is None else _excluded(mock_or_data, init, exclude)
+    inp = fit_inputs(mock_or_data, images=img, exclude=mask)
+    problem, data = inp.problem, inp.data
     n_pix = int(np.sum(np.asarray(problem.mask)))
     chi2, k, results = [], [], []
     for order in orders:

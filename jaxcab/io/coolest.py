@@ -93,11 +93,12 @@ def _physical(model, params) -> dict[str, Any]:
 def _amplitudes(model, params, data_source) -> dict[str, Any]:
     """Solved amplitudes of the fit on the data: Sérsic I_eff, shapelet amps, PS amps,
     lens-light I_eff."""
-    from jaxcab.fit.results import _problem_and_data
+    from jaxcab.fit._inputs import fit_inputs
     from jaxcab.likelihood.design import with_amplitudes
     from jaxcab.likelihood.imaging import log_likelihood
 
-    _, problem, data = _problem_and_data(data_source)
+    inp = fit_inputs(data_source, check_signal=False)
+    problem, data = inp.problem, inp.data
     p = {k: jnp.asarray(v) for k, v in params.items()}
     lens, light, ps = model.build(p)
     res = log_likelihood(problem, data, lens, light, ps)
@@ -162,8 +163,8 @@ def export_coolest(
     from coolest.template.json import JSONSerializer
     from coolest.template.standard import COOLEST
 
-    from jaxcab.fit.models import MacroModel
     from jaxcab.fit.results import CABResult, FitResult
+    from jaxcab.fit.setups import MacroModel
     from jaxcab.imaging.psf import GaussianPSF
 
     if isinstance(fit, CABResult):
@@ -294,7 +295,7 @@ def import_coolest(path: str | Path) -> CoolestModel:
     jaxcab has no counterpart for raise ``ValueError`` naming them."""
     from coolest.template.json import JSONSerializer
 
-    from jaxcab.fit.models import MacroModel
+    from jaxcab.fit.setups import MacroModel
     from jaxcab.fit.transforms import components, ellipticity_from_q_phi
     from jaxcab.light.sersic import Sersic
     from jaxcab.light.shapelets import Shapelets
@@ -398,7 +399,7 @@ def import_coolest(path: str | Path) -> CoolestModel:
             "ps_x": jnp.asarray(ps[0], jnp.float64), "ps_y": jnp.asarray(ps[1], jnp.float64),
         }
         if ll_vals:
-            from jaxcab.fit.models import lens_light_params
+            from jaxcab.fit.setups import lens_light_params
 
             params.update(lens_light_params([
                 dict(R_sersic=v["theta_eff"], n_sersic=v["n"], q=v["q"],

@@ -55,10 +55,14 @@ def macro(m) -> dict:
     return {"log_flux_ratios": r.log_flux_ratios.tolist(), "loss": float(r.loss)}
 
 
-def cab(m) -> dict:
+def cab_fit(m):
     from jaxcab.fit import fit_cab
 
-    r = fit_cab(m, 3, "truth", 0, max_steps=40)
+    return fit_cab(m, 3, "truth", 0, max_steps=40)
+
+
+def cab(m, r=None) -> dict:
+    r = cab_fit(m) if r is None else r
     return {"per_realization": r.per_realization.tolist(),
             "log_flux_ratios": r.log_flux_ratios.tolist(),
             "losses": r.losses.tolist()}

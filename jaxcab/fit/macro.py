@@ -1,0 +1,208 @@
+"""The macromodel fit: :func:`fit_macromodel` -> :class:`~jaxcab.fit.results.FitResult`
+(paper §3.2): EPL + external shear (+ multipoles), |mu| of the fitted lens at the fitted image
+positions. Uncertainties: ``sample=True`` (NUTS, :mod:`jaxcab.fit.sample`): ``covariance``
+= the 6 x 6 covariance of the flux-ratio draws, ``sigma`` = the half-width of their central
+50% credible interval (the paper's choice, §4), ``sigma_std`` their std; ``sample="laplace"``:
+the same from the Fisher (Laplace) covariance at the best fit
+(:func:`~jaxcab.fit.uncertainty.macro_laplace`); ``sample=False`` (default): None.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcab.fit._init import _truth_source, lens_light_components
+from jaxcab.fit._inputs import fit_inputs
+from jaxcab.fit.global_search import check_image_positions, search_starts
+from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, minimise
+from jaxcab.fit.results import FitResult
+from jaxcab.fit.sample import sample_posterior
+from jaxcab.fit.setups import CABModel, MacroModel, lens_light_params, macro_params
+from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
+from jaxcab.fit.uncertainty import macro_laplace
+from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
+from jaxcab.stats import log_flux_ratios
+
+MODELS = ("epl_shear", "epl_shear_multipoles")
+#: the factors over which the polish spreads the best start's source scales
+POLISH_SCALE_RANGE = (0.25, 4.0)
+#: the names of ``fit_macromodel(init=...)``'s starts that are not a parameter dict
+INITS = ("generic", "truth")
+
+
+def _np(params) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v) for k, v in params.items()}
+
+
+def _derived_macro(model: MacroModel, params) -> dict[str, float]:
+    q, phi = q_phi_from_ellipticity(params["e_lens"])
+    g, phi_ext = amplitude_angle(params["gamma_ext"], 2)
+    out = {"q": float(q), "phi": float(phi), "gamma_ext": float(g), "phi_ext": float(phi_ext)}
+    if model.multipoles:
+        for m in (1, 3, 4):
+            a, ph = amplitude_angle(params[f"multipole_{m}"], m)
+            out[f"a{m}"], out[f"phi{m}"] = float(a), float(ph)
+    return out
+
+
+def fit_macromodel(
+    mock_or_data,
+    model: str = "epl_shear",
+    seed: int = 0,
+    *,
+    init: str | dict | None = "generic",
+    n_starts: int = 8,
+    max_steps: int = 500,
+    jitter: float = 1.0,
+    sigma_astro: float = DEFAULT_SIGMA_ASTRO,
+    image_positions=None,
+    n_candidates: int = 64,
+    polish: bool = True,
+    sample: bool | str = False,
+    sample_options: dict | None = None,
+    lens_light="auto",
+    n_max: int = 5,
+    **minimise_options: Any,
+) -> FitResult:
+    """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
+
+    ``init``: ``"generic"`` (or None; the global search of
+    :mod:`jaxcab.fit.global_search`: ``n_candidates`` SIE + shear lenses fitted to the
+    measured image positions, the distinct ones ranked by the full loss, the best
+    ``n_starts`` of them with the source scales spread),
+    ``"truth"`` (the mock's true lens and source: for tests), or a parameter dict (``n_starts``
+    starts around it: source scales spread and ``jitter``, see :mod:`jaxcab.fit.optimise`).
+    The starts run vmapped in one compiled call; every start is reported. With ``polish``
+    (default) the best start is restarted (``n_starts`` starts, the preconditioner
+    recomputed at it, ``jitter`` / 2, the source scales spread again over
+    ``POLISH_SCALE_RANGE`` around the best ones: the shapelet ``beta`` has nearby optima a
+    few units of loss apart; the same compiled call) and the better of the two stages is
+    kept. ``image_positions``: the measured ``(x, y)`` of the four
+    images (arcsec; default the mock's): they seed the point sources and the search.
+    ``sigma_astro``: rms of the image-position term (arcsec). ``sample``: NUTS from the
+    best fit (:func:`~jaxcab.fit.sample.sample_posterior`, options ``sample_options``) fills
+    ``covariance``, ``sigma``, ``sigma_std``, ``posterior``; ``sample="laplace"``: the same
+    three from the Fisher covariance at the best fit (no draws; where it cannot be inverted
+    they stay None and ``search["laplace_error"]`` says why). ``lens_light``: the deflector's
+    light, elliptical Sérsics solved linearly with the other amplitudes (see
+    :func:`lens_light_components`; default ``"auto"``: modelled on a mock made with it, its
+    true shapes as the initial guess for every ``init``). ``n_max``: the shapelet order of
+    the source (the paper's 5). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
+    """
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    inp = fit_inputs(mock_or_data)
+    mock, problem, data = inp.source, inp.problem, inp.data
+    setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max)
+    x_obs, y_obs = check_image_positions(
+        *((inp.x_images, inp.y_images) if image_positions is None else image_positions))
+    comps = lens_light_components(mock, lens_light, (x_obs, y_obs))
+    ll0 = None if comps is None else lens_light_params(comps)  # the lens-light guess
+    if comps is not None:
+        setup = dataclasses.replace(setup, n_lens_light=len(comps))
+    positions = ImagePositions(sigma_astro)
+    key = jax.random.PRNGKey(seed)
+    info, u_starts = None, None
+    if sample not in (False, True, "laplace"):
+        raise ValueError(f"sample must be False, True (NUTS) or 'laplace', got {sample!r}")
+    if init is None or (isinstance(init, str) and init == "generic"):
+        params0, u_starts, info = search_starts(
+            setup, problem, data, positions, x_obs, y_obs, n_starts=n_starts,
+            n_candidates=n_candidates, seed=seed,
+            prior_width=minimise_options.get("prior_width", DEFAULT_PRIOR_WIDTH),
+            extra=ll0)
+    elif isinstance(init, str):
+        if init != "truth":
+            raise ValueError(f"init must be 'generic', 'truth' or a parameter dict, got "
+                             f"{init!r}")
+        t = mock.truth
+        # the truth's lens and source with the measured image positions
+        params0 = macro_params(t.lens_params, _truth_source(mock), x_obs, y_obs,
+                               multipoles=setup.multipoles)
+        params0.update(ll0 or {})
+    elif isinstance(init, dict):
+        params0 = dict(init)
+        if not any(k.startswith("lens_light_") for k in params0):
+            params0.update(ll0 or {})
+        setup.space.validate(params0)  # names, shapes, domains, finite: ValueError
+    else:
+        raise TypeError(f"init must be 'generic', 'truth' or a parameter dict, got "
+                        f"{type(init).__name__}")
+    u_ref = setup.space.to_unconstrained(params0)
+    opt = minimise(setup, problem, data, params0, positions=positions, n_starts=n_starts,
+                   key=key, jitter=jitter, max_steps=max_steps, u_starts=u_starts,
+                   u_ref=u_ref, **minimise_options)
+    search = {"info": info, "best_stage": "starts"}
+    final = opt
+    if polish:
+        best = setup.space.to_constrained(jnp.asarray(opt.u_best[0]))
+        opt2 = minimise(setup, problem, data, best, positions=positions, n_starts=n_starts,
+                        key=jax.random.fold_in(key, 2), jitter=0.5 * jitter,
+                        scale_range=POLISH_SCALE_RANGE, max_steps=max_steps, u_ref=u_ref,
+                        **minimise_options)
+        search.update(polish_losses=opt2.loss[0], polish_converged=opt2.converged[0],
+                      polish_steps=opt2.num_steps[0])
+        if _better(opt2, opt):
+            search["best_stage"] = "polish"
+            final = opt2
+    result = dataclasses.replace(_macro_result(setup, opt, final), search=search)
+    if not sample:
+        return result
+    if sample == "laplace":
+        try:
+            cov, sigma, std = macro_laplace(mock_or_data, result)
+        except (ValueError, np.linalg.LinAlgError) as err:  # say why, keep the fit
+            return dataclasses.replace(result, search={
+                **search, "laplace_error": f"{type(err).__name__}: {err}"})
+        return dataclasses.replace(result, covariance=cov, sigma=sigma, sigma_std=std)
+    post = sample_posterior(setup, problem, data, result.params, positions=positions,
+                            **_sample_kwargs(setup, params0, seed, sample_options))
+    return dataclasses.replace(result, covariance=post.covariance, sigma=post.half_width_50,
+                               sigma_std=post.std, posterior=post)
+
+
+def _better(a: Optimisation, b: Optimisation) -> bool:
+    """Whether ``a``'s best start has a lower (finite) loss than ``b``'s."""
+    la, lb = float(a.loss_best[0]), float(b.loss_best[0])
+    return bool(np.isfinite(la) and (la < lb or not np.isfinite(lb)))
+
+
+def _sample_kwargs(setup, params0, seed, sample_options):
+    """The sampler's keywords: a key from ``seed``, the regulariser's centre ``u_ref``, then
+    ``sample_options`` (the sampler's own defaults: prior_width 1, the preconditioner from
+    the Hessian at the best fit, profiled amplitudes).
+
+    ``u_ref``: for CAB the optimiser's (the init, which fixes the flat mass-sheet-like
+    direction the same way as the fit); for the macromodel the best fit itself -- its guess
+    may be far from the optimum (the global search starts from the image positions alone),
+    and a width-1 Gaussian around it would pull the posterior off the likelihood's mode.
+    (Why these defaults: ``examples/results/README.md`` §12.)"""
+    kw = dict(key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
+    if isinstance(setup, CABModel):
+        kw["u_ref"] = setup.space.to_unconstrained(params0)
+    kw.update(sample_options or {})
+    return kw
+
+
+def _macro_result(setup: MacroModel, opt: Optimisation,
+                  final: Optimisation | None = None) -> FitResult:
+    """The result of the multi-start stage ``opt`` (``start_*``, ``loss_start``) with the
+    best fit of ``final`` (default ``opt``; e.g. the polish); times summed."""
+    stages = [opt] if final is None or final is opt else [opt, final]
+    final = stages[-1]
+    params = setup.space.to_constrained(jnp.asarray(final.u_best[0]))
+    mu = np.asarray(setup.magnifications(params))
+    return FitResult(
+        model=setup, params=_np(params), derived=_derived_macro(setup, params),
+        magnifications=mu, log_flux_ratios=np.asarray(log_flux_ratios(mu)),
+        loss=float(final.loss_best[0]), converged=bool(final.converged_best[0]),
+        start_losses=opt.loss[0], start_converged=opt.converged[0],
+        start_steps=opt.num_steps[0], loss_start=opt.loss_start,
+        compile_s=sum(o.compile_s for o in stages), run_s=sum(o.run_s for o in stages),
+        grad_norm=float(final.grad_norm_best[0]),
+    )
