@@ -246,7 +246,7 @@ def test_bad_input(mock):
         fisher_forecast(mock, "truth", "macro", positions="fit")
     with pytest.raises(ValueError, match="positions"):
         fisher_forecast(mock, "truth", "macro", positions=0.004)
-    with pytest.raises(ValueError, match="Mock"):
+    with pytest.raises(TypeError, match="Mock"):
         fisher_forecast(np.zeros((90, 90)), {}, "macro")
     with pytest.raises(ValueError, match="params"):
         fisher_forecast(mock, "best", "cab")
