@@ -22,19 +22,12 @@ FACADE = "jaxcab"  # the package's __init__: the lazy door above all layers
 # restructured on another branch (issue 16). Delete entries as they are fixed; the test fails
 # on an entry that no longer exists, so this list can only shrink. Nothing outside fit/ may
 # be added here.
-FIT_ALLOWED: frozenset[tuple[str, str]] = frozenset({
-    ("jaxcab.fit.fisher", "jaxcab.fit.results"),        # loop fisher <-> results
-    ("jaxcab.fit.results", "jaxcab.fit.fisher"),
-    ("jaxcab.fit.robustness", "jaxcab.fit.cutout_check"),  # loop robustness <-> cutout_check
-    ("jaxcab.fit.cutout_check", "jaxcab.fit.robustness"),
-    ("jaxcab.fit.storage", "jaxcab.io.npz"),            # up to io: use jaxcab._npz
-})
 
 # Caps on imports of jaxcab modules made inside functions (lazy loading of heavy layers in the
 # command line, report and plots is what they are for; dodging loops is not). Lower them when
 # you remove some; the test prints the list.
-MAX_FUNCTION_LEVEL = 51        # outside jaxcab/fit/ (cli 10, campaign.cli 6: lazy by design)
-MAX_FUNCTION_LEVEL_FIT = 13    # inside jaxcab/fit/ (issue 16: to be reduced)
+MAX_FUNCTION_LEVEL = 42        # outside jaxcab/fit/ (cli, campaign.cli, io.coolest: lazy by design)
+MAX_FUNCTION_LEVEL_FIT = 2     # inside jaxcab/fit/
 
 HEAVY = ("blackjax", "numpyro", "dask", "distributed", "arviz", "coolest", "matplotlib",
          "optax")
@@ -123,7 +116,7 @@ def _where(edge) -> str:
 
 
 def _checked_edges() -> list[tuple[str, str]]:
-    return [e for e in EDGES if e not in FIT_ALLOWED]
+    return list(EDGES)
 
 
 def test_every_module_has_a_layer():
@@ -203,13 +196,6 @@ def test_no_import_loops():
         report.append("  loop through " + ", ".join(comp) + ":")
         report += [f"    {_where(e)}" for e in sorted(edges) if {*e} <= members]
     assert not loops, f"{len(loops)} import loop(s):\n" + "\n".join(report)
-
-
-def test_allow_list_is_current():
-    stale = sorted(FIT_ALLOWED - set(EDGES))
-    assert not stale, f"no longer imported, delete from FIT_ALLOWED: {stale}"
-    outside = sorted(e for e in FIT_ALLOWED if not e[0].startswith("jaxcab.fit"))
-    assert not outside, f"FIT_ALLOWED is for edges that start in jaxcab/fit/ only: {outside}"
 
 
 def test_function_level_imports_are_capped():

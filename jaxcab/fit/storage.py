@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from jaxcab._npz import read_npz_json
 from jaxcab.fit.global_search import PointSourceCandidates, SearchInfo
 from jaxcab.fit.results import CABResult, FitResult
 from jaxcab.fit.sample import Posterior
 from jaxcab.fit.setups import CABModel, MacroModel
-from jaxcab.io.npz import read_npz_json
 
 FORMAT = "jaxcab-fit"
 FORMAT_VERSION = 1
