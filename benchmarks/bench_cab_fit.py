@@ -51,8 +51,8 @@ import numpy as np
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import fit_cab, fit_macromodel
+from jaxcab.fit._inputs import _problem_and_data
 from jaxcab.fit.optimise import default_batch_size
-from jaxcab.fit.results import _problem_and_data
 from jaxcab.fit.transforms import q_phi_from_ellipticity
 from jaxcab.io.lenstronomy import lens_to_lenstronomy, phi_q_to_ellipticity
 from jaxcab.likelihood import log_likelihood

@@ -30,8 +30,9 @@ import jax
 import jax.numpy as jnp
 
 import jaxcab  # noqa: F401  (float64)
+from jaxcab.fit._init import cab_init
+from jaxcab.fit._inputs import _problem_and_data
 from jaxcab.fit.optimise import _loss_u
-from jaxcab.fit.results import _problem_and_data, cab_init
 from jaxcab.likelihood.design import design_matrix, ray_shoot_cutouts
 from jaxcab.likelihood.imaging import _solve_one
 from jaxcab.mocks import Mock, make_mock

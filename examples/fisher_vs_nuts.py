@@ -38,10 +38,10 @@ import numpy as np
 import jaxcab
 from jaxcab import fisher_forecast
 from jaxcab.fit import MacroModel
+from jaxcab.fit._init import _truth_source
 from jaxcab.fit.fisher import TRACE_COUNT
-from jaxcab.fit.models import macro_params
 from jaxcab.fit.optimise import minimise
-from jaxcab.fit.results import _truth_source
+from jaxcab.fit.setups import macro_params
 from jaxcab.lensing import magnification
 from jaxcab.likelihood import ImagePositions, make_data, make_problem
 from jaxcab.mocks import make_mock

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import jaxcab  # noqa: F401  (float64)
-from jaxcab.fit.models import MacroModel, lens_light_params, source_params
 from jaxcab.fit.results import CABResult, FitResult
+from jaxcab.fit.setups import MacroModel, lens_light_params, source_params
 from jaxcab.fit.transforms import components, ellipticity_from_q_phi
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
@@ -122,7 +122,7 @@ def test_amplitudes_lens_light_and_posterior(tmp_path):
     for k, v in p.items():
         np.testing.assert_allclose(back.params[k], v, rtol=0, atol=1e-12, err_msg=k)
     # the amplitudes are those the likelihood solves on the data
-    from jaxcab.fit.results import _problem_and_data
+    from jaxcab.fit._inputs import _problem_and_data
     from jaxcab.likelihood.design import with_amplitudes
     from jaxcab.likelihood.imaging import log_likelihood
 

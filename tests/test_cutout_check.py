@@ -1,4 +1,5 @@
-"""Tests of jaxcab.fit.cutout_check: cutouts remade at another size, the CAB check across sizes."""
+"""Tests of jaxcab.fit.checks.cutout_check: cutouts remade at another size, the CAB check
+across sizes."""
 
 import numpy as np
 import pytest

@@ -259,7 +259,7 @@ def test_macro_nuts_mixes_when_the_guess_is_far_from_the_optimum(mock):
     (possibly far) guess: a guess with the source scales off by e^2 must not drag the
     posterior off the optimum nor spoil the adaptation (it did: step sizes 1e-3-5e-2 and
     divergences with the optimiser's preconditioner from the guess)."""
-    from jaxcab.fit.models import macro_params
+    from jaxcab.fit.setups import macro_params
 
     t = mock.truth
     s = t.source

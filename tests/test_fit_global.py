@@ -17,7 +17,7 @@ from jaxcab.fit.global_search import (
     point_source_candidates,
     spread_starts,
 )
-from jaxcab.fit.models import MacroModel
+from jaxcab.fit.setups import MacroModel
 from jaxcab.mocks import make_mock
 
 MOCK_KW = dict(theta_E=1.5, n_pix=90, cutout_size=16, supersampling=1, source="sersic",

@@ -6,7 +6,7 @@ import pytest
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import fit_cab, fit_macromodel
-from jaxcab.fit.results import cab_init, lens_light_components
+from jaxcab.fit._init import cab_init, lens_light_components
 from jaxcab.mocks import make_mock
 
 

@@ -13,7 +13,7 @@ import pytest
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import MacroModel, cab_init, fit_cab, macro_params, source_params
-from jaxcab.fit.models import lens_light_params, with_lens_light
+from jaxcab.fit.setups import lens_light_params, with_lens_light
 from jaxcab.imaging.cutouts import Cutout, stack_cutouts
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel

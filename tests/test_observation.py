@@ -10,8 +10,8 @@ import pytest
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import fit_cab, fit_macromodel
+from jaxcab.fit._inputs import _problem_and_data
 from jaxcab.fit.resample import residual_realizations
-from jaxcab.fit.results import _problem_and_data
 from jaxcab.imaging.cutouts import Cutout
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel

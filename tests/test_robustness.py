@@ -1,4 +1,4 @@
-"""Tests of the CAB robustness check: jaxcab.fit.robustness (variants of one fit, the robust
+"""Tests of the CAB robustness check: jaxcab.fit.checks.robustness (variants of one fit, the robust
 covariance), jaxcab.campaign.robustness (stores combined mock by mock) and the source order
 option (fit_cab / fit_macromodel n_max, campaign cab_n_max / cab_cutout_size)."""
 

@@ -2,7 +2,7 @@
 analysis (the same mocks refitted, e.g. ``multipoles_farside_24px``), combined mock by mock.
 
 :func:`combine` gives each base record a CAB covariance that includes the variants' shifts
-(:func:`jaxcab.fit.robustness.robust_covariance`); :func:`write_robustness_report` writes,
+(:func:`jaxcab.fit.checks.robustness.robust_covariance`); :func:`write_robustness_report` writes,
 into ``out``:
 
 - ``shifts.csv``: per mock and variant, the largest shift of the prediction from the base in
@@ -34,7 +34,7 @@ from jaxcab.campaign.report import (
     true_positive_table,
 )
 from jaxcab.campaign.store import Store
-from jaxcab.fit.robustness import robust_covariance
+from jaxcab.fit.checks.robustness import robust_covariance
 
 #: a variant shift beyond this many combined sigma flags the mock in the report
 SHIFT_FLAG = 3.0

@@ -11,21 +11,28 @@ forecasts and checks. The user API is exported here; the modules:
 - ``sample``: NUTS (:func:`sample_posterior`); ``uncertainty``: the budgets; ``fisher``:
   :func:`fisher_forecast`; ``forecast_scan``: forecasts over a grid; ``resample``: residual
   resampling for real data; ``storage``: fit files; ``arviz``: ArviZ export;
-- the checks: ``robustness`` (:func:`cab_robustness_check`), ``cutout_check``
-  (:func:`cab_cutout_check`), ``source_order`` (:func:`source_order_bic`), ``far_side``
-  (:func:`far_side_mask`).
+- ``checks``: ``robustness`` (:func:`cab_robustness_check`), ``cutout_check``
+  (:func:`cab_cutout_check`), ``source_order`` (:func:`source_order_bic`); ``far_side``:
+  the mask of ``fit_cab(exclude="far_side")`` (:func:`far_side_mask`).
 """
 
 from jaxcab.fit._init import cab_init
 from jaxcab.fit._inputs import FitInputs, fit_inputs, with_cutout_size
 from jaxcab.fit.cab import fit_cab
-from jaxcab.fit.cutout_check import CutoutCheck, cab_cutout_check
+from jaxcab.fit.checks import (
+    CutoutCheck,
+    RobustnessCheck,
+    SourceOrderBIC,
+    cab_cutout_check,
+    cab_robustness_check,
+    robust_covariance,
+    source_order_bic,
+)
 from jaxcab.fit.far_side import far_side_mask
 from jaxcab.fit.fisher import Forecast, fisher_forecast
 from jaxcab.fit.macro import fit_macromodel
 from jaxcab.fit.optimise import BFGSOptions, Objective, minimise
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
-from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check, robust_covariance
 from jaxcab.fit.sample import Posterior, sample_posterior
 from jaxcab.fit.setups import (
     AbstractSetup,
@@ -36,7 +43,6 @@ from jaxcab.fit.setups import (
     macro_params,
     source_params,
 )
-from jaxcab.fit.source_order import SourceOrderBIC, source_order_bic
 from jaxcab.fit.transforms import (
     Ellipticity,
     Identity,

@@ -74,7 +74,7 @@ def fit_cab(
     macromodel of a :class:`FitResult`; :mod:`jaxcab.fit.far_side`). ``excluded_pixels`` of
     the result counts them. ``n_max``: the source's shapelet order, None for the start's (the
     macromodel fit's, else the paper's 5; a higher order is one of the variants of
-    :func:`~jaxcab.fit.robustness.cab_robustness_check`). Other keywords go to
+    :func:`~jaxcab.fit.checks.robustness.cab_robustness_check`). Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise` (``solver=``, or the fields of
     :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``). ``TypeError``
     unless ``mock_or_data`` is a Mock or an Observation; ``ValueError`` for blank or

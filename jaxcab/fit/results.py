@@ -131,20 +131,3 @@ class CABResult:
         c = float(np.sqrt(DEFAULT_PCC) * sigma_s) if c is None else float(c)
         stat = np.cov(self.per_realization[ok], rowvar=False) / ok.sum()
         return stat + systematic_covariance_matrix(sigma_s, c)
-
-
-#: names that lived here before the entry points got their own modules
-_MOVED = {"fit_macromodel": "jaxcab.fit.macro", "MODELS": "jaxcab.fit.macro",
-          "POLISH_SCALE_RANGE": "jaxcab.fit.macro", "fit_cab": "jaxcab.fit.cab",
-          "cab_init": "jaxcab.fit._init", "lens_light_components": "jaxcab.fit._init",
-          "_truth_source": "jaxcab.fit._init", "_problem_and_data": "jaxcab.fit._inputs",
-          "_quasar_positions": "jaxcab.fit._inputs"}
-
-
-def __getattr__(name):
-    """The former names (:data:`_MOVED`), for callers of the former layout."""
-    if name in _MOVED:
-        import importlib
-
-        return getattr(importlib.import_module(_MOVED[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -19,7 +19,7 @@ import dataclasses
 from collections.abc import Sequence
 
 from jaxcab.fit._inputs import with_cutout_size
-from jaxcab.fit.robustness import RobustnessCheck, cab_robustness_check
+from jaxcab.fit.checks.robustness import RobustnessCheck, cab_robustness_check
 from jaxcab.mocks import Mock
 from jaxcab.observation import Observation
 from jaxcab.stats import DEFAULT_SIGMA_S
@@ -29,7 +29,7 @@ __all__ = ["CutoutCheck", "cab_cutout_check", "with_cutout_size"]
 
 @dataclasses.dataclass(frozen=True)
 class CutoutCheck(RobustnessCheck):
-    """A :class:`~jaxcab.fit.robustness.RobustnessCheck` whose variants are cutout sizes:
+    """A :class:`~jaxcab.fit.checks.robustness.RobustnessCheck` whose variants are cutout sizes:
     ``sizes`` (n,) the default cutout sides (pixels), the first the base of ``covariance``;
     ``sigma`` from each result's covariance (NUTS) or, without sampling,
     :meth:`~jaxcab.fit.CABResult.empirical_covariance`."""
@@ -45,7 +45,7 @@ def cab_cutout_check(mock_or_data: Mock | Observation, sizes: Sequence[int] = (4
     ``sizes`` (at least two distinct, each >= ``min_size``), same realisations (``seed``),
     same ``init``; returns a :class:`CutoutCheck`. Each size compiles its own fit (other
     shapes). ``log``: a progress line per size (None: silent). The same as
-    :func:`~jaxcab.fit.robustness.cab_robustness_check` with cutout-size variants only."""
+    :func:`~jaxcab.fit.checks.robustness.cab_robustness_check` with cutout-size variants only."""
     sizes = tuple(int(s) for s in sizes)
     if len(set(sizes)) < 2 or len(set(sizes)) != len(sizes):
         raise ValueError(f"give at least two distinct cutout sizes, got {sizes}")

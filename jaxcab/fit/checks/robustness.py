@@ -34,7 +34,7 @@ from jaxcab.observation import Observation
 from jaxcab.stats import DEFAULT_SIGMA_S
 
 #: the default variants of :func:`cab_robustness_check`: options of :func:`fit_cab` plus
-#: ``cutout_size`` (default side in pixels, :func:`~jaxcab.fit.cutout_check.with_cutout_size`)
+#: ``cutout_size`` (default side in pixels, :func:`~jaxcab.fit.with_cutout_size`)
 DEFAULT_VARIANTS: dict[str, dict] = {
     "base": {},
     "24 px cutouts": {"cutout_size": 24},
