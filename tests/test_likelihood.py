@@ -607,3 +607,49 @@ def test_data_with_noise_map_uses_it_for_both_variances(truth, mock):
     np.testing.assert_allclose(res.model, rendered, rtol=0, atol=1e-12 * float(rendered.max()))
     noisy = add_noise(jax.random.key(9), sim.model, NOISE)
     assert make_data(problem, noisy, NOISE).fixed_variance is None
+
+
+# ------------------------------------------------------------------ blocked design matrix
+def _unblocked_source_columns(problem, lens, source):
+    """The design matrix's source columns on the whole supersampled grid at once."""
+    from jaxcab.likelihood.design import ray_shoot_cutouts
+
+    bx, by = ray_shoot_cutouts(lens, problem.x, problem.y)
+    return problem.apply_blur(source.basis(bx, by))
+
+
+def _blocked_case(truth, images, s, cab):
+    source, _, cutouts = truth
+    problem = make_problem(FRAME, cutouts, PSF_, s)
+    lens = PerCutout(CurvedArcSIE.from_lens(LENS, images.x, images.y)) if cab else LENS
+    return problem, lens, fit_source(source)
+
+
+@pytest.mark.parametrize("s,cab", [(3, False), (2, True)])
+def test_blocked_source_columns_equal_unblocked(truth, images, s, cab):
+    """Row blocks (binned inside each block) give the values of the unblocked evaluation."""
+    from jaxcab.likelihood.design import BLOCK_POINTS, source_columns
+
+    problem, lens, src = _blocked_case(truth, images, s, cab)
+    assert problem.x[0].size > BLOCK_POINTS  # several blocks per cutout
+    got = eqx.filter_jit(source_columns)(problem, lens, src)
+    want = eqx.filter_jit(_unblocked_source_columns)(problem, lens, src)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(want))))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("s,cab", [(3, False), (2, True)])
+def test_blocked_source_columns_gradients_equal_unblocked(truth, images, s, cab):
+    """Gradients (lens and source) through the row blocks equal the unblocked ones."""
+    from jaxcab.likelihood.design import source_columns
+
+    problem, lens, src = _blocked_case(truth, images, s, cab)
+    w = jnp.linspace(-1.0, 2.0, problem.mask.size).reshape(problem.mask.shape)
+
+    def scalar(fn):
+        return lambda lens, src: jnp.sum(w * jnp.sum(fn(problem, lens, src), axis=0))
+
+    g_got = eqx.filter_jit(eqx.filter_grad(scalar(source_columns)))(lens, src)
+    g_want = eqx.filter_jit(eqx.filter_grad(scalar(_unblocked_source_columns)))(lens, src)
+    for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * float(jnp.max(jnp.abs(b))))
