@@ -26,6 +26,7 @@ from jaxcab.likelihood.design import (
     render_cutouts,
     with_amplitudes,
 )
+from jaxcab.likelihood.frame import frame_log_likelihood, frame_model
 from jaxcab.likelihood.imaging import DEFAULT_COND_MAX, LikelihoodResult, log_likelihood
 from jaxcab.likelihood.lens_light import SourceAndLensLight
 from jaxcab.likelihood.linear import (
@@ -60,6 +61,8 @@ __all__ = [
     "CutoutData",
     "CutoutProblem",
     "exclude_pixels",
+    "frame_log_likelihood",
+    "frame_model",
     "ImagePositions",
     "LikelihoodResult",
     "LinearSolution",
