@@ -332,3 +332,41 @@ def test_bad_input_raises(name, value):
     p[name] = value
     with pytest.raises(ValueError, match=f"EPL.{name}"):
         EPL(**p)
+
+
+# ----------------------------------------------------------------------------- converters
+def test_from_ellipticity_and_shear_components_match_lenstronomy_under_jit(rng):
+    from lenstronomy.Util import param_util
+
+    from jaxcab.mass.shear import Shear
+
+    @jax.jit
+    def convert(e1, e2, g1, g2):
+        m = EPL.from_ellipticity(1.2, 1.1, e1, e2, 0.1, -0.2)
+        s = Shear.from_components(g1, g2)
+        return jnp.stack([m.q, m.phi, *m.ellipticity, s.gamma, s.phi, s.gamma1, s.gamma2])
+
+    for _ in range(5):
+        e1, e2, g1, g2 = rng.uniform(-0.4, 0.4, 4)
+        got = np.asarray(convert(e1, e2, g1, g2))
+        phi, q = param_util.ellipticity2phi_q(e1, e2)
+        phi_g, gamma = param_util.shear_cartesian2polar(g1, g2)
+        np.testing.assert_allclose(got[:2], [q, phi], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(got[2:4], [e1, e2], rtol=1e-12, atol=1e-15)  # round trip
+        np.testing.assert_allclose(got[4:6], [gamma, phi_g], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(got[6:], [g1, g2], rtol=1e-12, atol=1e-15)
+
+
+def test_converters_have_finite_gradients_at_zero():
+    from jaxcab.mass.shear import Shear
+
+    def loss(v):
+        m = EPL.from_ellipticity(1.0, 1.0, v[0], v[1])
+        s = Shear.from_components(v[2], v[3])
+        ax, ay = (m + s).deflection(jnp.array([0.7, -0.3]), jnp.array([0.2, 0.9]))
+        return jnp.sum(ax * ay)
+
+    g = jax.jit(jax.grad(loss))(jnp.zeros(4))
+    assert np.all(np.isfinite(np.asarray(g))), g
+    with pytest.raises(ValueError, match="q"):
+        EPL.from_ellipticity(1.0, 1.0, 1.2, 0.0)

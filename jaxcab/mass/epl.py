@@ -14,8 +14,10 @@ Z = q x1 + i x2 = R e^{i varphi}::
     alpha = 2 / (1 + q) (b / R)^t Z 2F1(1, t/2; 2 - t/2; -f e^{2 i varphi}),  f = (1-q)/(1+q)
 
 The hypergeometric series sum_n a_n e^{2 i n varphi}, a_n = a_{n-1} (-f)(2n-2+t)/(2n+2-t), is
-summed with a FIXED number of terms :data:`N_TERMS` (a real Clenshaw recurrence on
-cos/sin 2 varphi, 3 flops a term). |a_n| ~ f^n n^(t-2), so the worst case is the smallest q.
+summed by a real Clenshaw recurrence on cos/sin 2 varphi (3 flops a term) over at most
+:data:`N_TERMS` terms, in chunks of 12 from the top: chunks whose tail bound is below 1e-17
+are skipped (``lax.cond`` on the scalar q; see :func:`_fourier_sum`), so q = 0.75 sums 25
+terms, q = 0.5 49, q = 0.2 all 108. |a_n| ~ f^n n^(t-2), so the worst case is the smallest q.
 At q = 0.2 (f = 2/3), N_TERMS = 108 vs 400 terms: value 2e-16, first derivatives 1.3e-15,
 d²/dq² 4e-15 (relative), below the ~1e-14 rounding error of the derivatives against mpmath;
 for q < 0.2 the truncation error grows like f^108.
@@ -43,7 +45,11 @@ from jaxcab.mass.base import LensProfile, _broadcast
 N_TERMS = 108
 """Number of terms of the hypergeometric series (see the module docstring)."""
 
-_UNROLL = 8  # scan unroll of the Clenshaw recurrence (4..27 within ~20% on CPU; measured)
+_CHUNK = 12
+"""Terms per chunk of the adaptive series (see :func:`_fourier_sum`)."""
+
+_TAIL_TOL = 1e-17
+"""Absolute bound on the dropped tail of the series (whose sum is >= ~0.5)."""
 
 
 def _coefficients(t, q, n_terms: int):
@@ -55,16 +61,37 @@ def _coefficients(t, q, n_terms: int):
     return jnp.concatenate([jnp.ones((1,), jnp.float64), jnp.cumprod(ratios)])
 
 
-def _fourier_sum(a, cos2, sin2):
-    """(Re, Im) of sum_n a_n e^{i n 2varphi} by Clenshaw's recurrence on cos(2 varphi)."""
-    two_c = 2.0 * cos2
+def _fourier_sum(a, cos2, sin2, f):
+    """(Re, Im) of sum_n a_n e^{i n 2varphi} by Clenshaw's recurrence on cos(2 varphi).
 
-    def step(carry, a_k):
+    The terms n >= 1 run in chunks of :data:`_CHUNK` (a ``lax.scan`` from the top down); a
+    chunk starting at n0 is skipped (``lax.cond``: no work for a scalar ``q``; under a vmap
+    over ``q`` both branches run) when it and every chunk above it satisfy
+    |a_{n0-2}| n0² < :data:`_TAIL_TOL` (1 - f): the tail bound |a_{n0}| / (1 - f)
+    (|a_n / a_{n-1}| < f) with room for the first and second derivatives in q
+    (d^k a_n / df^k ~ n^k a_{n-k}). Skipped chunks leave the Clenshaw carry exactly zero."""
+    two_c = 2.0 * cos2
+    n = a.shape[0]
+    n_chunks = -(-(n - 1) // _CHUNK)
+    pad = n_chunks * _CHUNK - (n - 1)
+    chunks = jnp.concatenate([a[1:], jnp.zeros((pad,), a.dtype)]).reshape(n_chunks, _CHUNK)
+    lo = 1 + _CHUNK * jnp.arange(n_chunks)
+    bound = jnp.abs(a[jnp.maximum(lo - 2, 0)]) * lo.astype(jnp.float64) ** 2
+    neglig = (bound < _TAIL_TOL * (1.0 - f)) & (lo > 1)
+    skip = jnp.flip(jnp.cumprod(jnp.flip(neglig.astype(jnp.int32)))) > 0  # all above too
+
+    def run(carry, coeffs):
         b1, b2 = carry
-        return (a_k + two_c * b1 - b2, b1), None
+        for k in range(_CHUNK - 1, -1, -1):
+            b1, b2 = coeffs[k] + two_c * b1 - b2, b1
+        return b1, b2
+
+    def chunk(carry, inputs):
+        coeffs, skip_it = inputs
+        return lax.cond(skip_it, lambda c: c, lambda c: run(c, coeffs), carry), None
 
     zero = jnp.zeros_like(cos2)
-    (b1, b2), _ = lax.scan(step, (zero, zero), a[:0:-1], unroll=_UNROLL)
+    (b1, b2), _ = lax.scan(chunk, (zero, zero), (chunks[::-1], skip[::-1]))
     return a[0] + cos2 * b1 - b2, sin2 * b1
 
 
@@ -81,7 +108,8 @@ def _alpha_major_series(x1, x2, theta_E, t, q, n_terms: int = N_TERMS):
     R2s = jnp.where(ok, R2, 1.0)
     cos2 = (qx * qx - x2 * x2) / R2s
     sin2 = 2.0 * qx * x2 / R2s
-    re_s, im_s = _fourier_sum(_coefficients(t, q, n_terms), cos2, sin2)
+    f = (1.0 - q) / (1.0 + q)
+    re_s, im_s = _fourier_sum(_coefficients(t, q, n_terms), cos2, sin2, f)
     pref = 2.0 / (1.0 + q) * jnp.exp(t * _power_ratio(theta_E, q, R2s))
     a1 = pref * (qx * re_s - x2 * im_s)
     a2 = pref * (qx * im_s + x2 * re_s)
@@ -151,6 +179,21 @@ def _alpha_major_jvp(primals, tangents):
 _alpha_major.defjvp(_alpha_major_jvp, symbolic_zeros=True)
 
 
+def _modulus_angle(c1, c2):
+    """(|c|, arg(c) / 2) of c = c1 + i c2, with finite gradients at c = 0 (double where)."""
+    c1, c2 = jnp.asarray(c1, jnp.float64), jnp.asarray(c2, jnp.float64)
+    r2 = c1 * c1 + c2 * c2
+    ok = r2 > 0.0
+    r = jnp.where(ok, jnp.sqrt(jnp.where(ok, r2, 1.0)), 0.0)
+    ang = 0.5 * jnp.arctan2(jnp.where(ok, c2, 0.0), jnp.where(ok, c1, 1.0))
+    return r, ang
+
+
+def _q_phi(e1, e2):
+    c, phi = _modulus_angle(e1, e2)
+    return (1.0 - c) / (1.0 + c), phi
+
+
 class EPL(LensProfile):
     """Elliptical power-law mass profile (paper Eq. EPL; Tessore & Metcalf 2015).
 
@@ -182,6 +225,28 @@ class EPL(LensProfile):
         check_range("phi", self.phi, owner="EPL")
         check_range("center_x", self.center_x, owner="EPL")
         check_range("center_y", self.center_y, owner="EPL")
+
+    @classmethod
+    def from_ellipticity(
+        cls,
+        theta_E: ArrayLike,
+        t: ArrayLike,
+        e1: ArrayLike,
+        e2: ArrayLike,
+        center_x: ArrayLike = 0.0,
+        center_y: ArrayLike = 0.0,
+    ) -> EPL:
+        """The EPL with lenstronomy's ellipticity ``(e1, e2)``: q = (1 - |e|) / (1 + |e|),
+        phi = arg(e1 + i e2) / 2 (``param_util.ellipticity2phi_q``). Traceable (jit, grad,
+        vmap; finite gradients at e = 0); |e| must be < 1."""
+        q, phi = _q_phi(e1, e2)
+        return cls(theta_E, t, q, phi, center_x, center_y)
+
+    @property
+    def ellipticity(self) -> tuple[Array, Array]:
+        """lenstronomy's ``(e1, e2)`` = (1 - q)/(1 + q) (cos 2phi, sin 2phi)."""
+        c = (1.0 - self.q) / (1.0 + self.q)
+        return c * jnp.cos(2.0 * self.phi), c * jnp.sin(2.0 * self.phi)
 
     def _to_major(self, x, y):
         x, y = _broadcast(x, y)

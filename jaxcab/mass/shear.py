@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
+from jaxtyping import ArrayLike
 
 from jaxcab._checks import as_float, check_range
 from jaxcab.mass.base import LensProfile, _broadcast
+from jaxcab.mass.epl import _modulus_angle
 
 
 class Shear(LensProfile):
@@ -22,6 +24,14 @@ class Shear(LensProfile):
     def __check_init__(self):
         check_range("gamma", self.gamma, 0.0, owner="Shear")
         check_range("phi", self.phi, owner="Shear")
+
+    @classmethod
+    def from_components(cls, gamma1: ArrayLike, gamma2: ArrayLike) -> Shear:
+        """The shear with lenstronomy's components ``(gamma1, gamma2)`` = gamma (cos 2phi,
+        sin 2phi): gamma = |gamma1 + i gamma2|, phi = arg(gamma1 + i gamma2) / 2.
+        Traceable (jit, grad, vmap; finite gradients at zero shear)."""
+        gamma, phi = _modulus_angle(gamma1, gamma2)
+        return cls(gamma, phi)
 
     @property
     def gamma1(self):
