@@ -611,10 +611,13 @@ def test_data_with_noise_map_uses_it_for_both_variances(truth, mock):
 
 # ------------------------------------------------------------------ blocked design matrix
 def _unblocked_source_columns(problem, lens, source):
-    """The design matrix's source columns on the whole supersampled grid at once."""
-    from jaxcab.likelihood.design import ray_shoot_cutouts
+    """The design matrix's source columns, ray-shooting whole cutouts at once (vmap)."""
+    from jaxcab.lensing import ray_shoot
 
-    bx, by = ray_shoot_cutouts(lens, problem.x, problem.y)
+    if isinstance(lens, PerCutout):
+        bx, by = jax.vmap(ray_shoot)(lens.lens, problem.x, problem.y)
+    else:
+        bx, by = jax.vmap(lambda x, y: ray_shoot(lens, x, y))(problem.x, problem.y)
     return problem.apply_blur(source.basis(bx, by))
 
 
@@ -627,7 +630,7 @@ def _blocked_case(truth, images, s, cab):
 
 @pytest.mark.parametrize("s,cab", [(3, False), (2, True)])
 def test_blocked_source_columns_equal_unblocked(truth, images, s, cab):
-    """Row blocks (binned inside each block) give the values of the unblocked evaluation."""
+    """Ray shooting in row blocks gives the values of the unblocked evaluation."""
     from jaxcab.likelihood.design import BLOCK_POINTS, source_columns
 
     problem, lens, src = _blocked_case(truth, images, s, cab)
@@ -640,7 +643,7 @@ def test_blocked_source_columns_equal_unblocked(truth, images, s, cab):
 @pytest.mark.slow
 @pytest.mark.parametrize("s,cab", [(3, False), (2, True)])
 def test_blocked_source_columns_gradients_equal_unblocked(truth, images, s, cab):
-    """Gradients (lens and source) through the row blocks equal the unblocked ones."""
+    """Gradients (lens and source) through the ray-shooting blocks equal the unblocked ones."""
     from jaxcab.likelihood.design import source_columns
 
     problem, lens, src = _blocked_case(truth, images, s, cab)

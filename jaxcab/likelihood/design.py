@@ -9,8 +9,8 @@ pixel, zero on padded pixels:
 
 - source columns: ``blur(basis(ray_shoot(lens_k, x_k, y_k)))`` on the supersampled,
   margin-extended grid of cutout ``k``, with ``lens_k`` the shared lens or the ``k``-th lens of
-  a :class:`~jaxcab.likelihood.problem.PerCutout`; the ray shooting and the basis are
-  evaluated in blocks of sub-pixel rows (:func:`blocked_basis`, no Python loop over cutouts);
+  a :class:`~jaxcab.likelihood.problem.PerCutout`; the ray shooting in blocks of sub-pixel
+  rows (:func:`ray_shoot_cutouts`), the basis on all cutouts at once (no Python loop);
 - lens-light columns: ``blur(lens_light.basis(x_k, y_k))``, unlensed, same grids and PSF;
 - point-source columns: the PSF of a unit-flux source at ``(x_j, y_j)`` on each cutout's
   pixels: the Gaussian integrated over pixels (:func:`~jaxcab.imaging.psf.point_source_basis_xy`)
@@ -55,8 +55,12 @@ def check_lens(problem: CutoutProblem, lens: Lens) -> None:
 
 
 BLOCK_POINTS = 4096
-"""Target number of sub-pixels per block of :func:`blocked_basis` (the basis images of one
-block stay in cache; measured on CPU, see ``examples/results/README.md``)."""
+"""Target number of sub-pixels per ray-shooting block of :func:`ray_shoot_cutouts`."""
+
+
+def _rows_per_block(n_rows: int, width: int) -> int:
+    """The largest divisor ``k`` of ``n_rows`` with ``k * width <= BLOCK_POINTS`` (>= 1)."""
+    return max(k for k in range(1, n_rows + 1) if n_rows % k == 0 and k * width <= BLOCK_POINTS)
 
 
 def ray_shoot_cutouts(
@@ -65,75 +69,34 @@ def ray_shoot_cutouts(
     """Source-plane positions of points stacked on a leading cutout axis: through the one
     lens, or through lens ``k`` for cutout ``k`` for a :class:`PerCutout`.
 
-    A ``lax.map`` over the cutouts, not a ``vmap``: its loop body is a fusion boundary, so the
-    ray-shot coordinates are materialised once. Fused into the consumers instead (XLA on CPU
-    fuses the deflection into every basis image computed from it, e.g. the 21 shapelets,
-    gathering the Hermite functions), the deflection was recomputed per basis function: the
-    value of the design matrix took 96 ms instead of 7.8 ms (4 CurvedArcSIE cutouts of 40 x 40,
-    s = 1, Sérsic + 21 shapelets). Gradients are unaffected (they materialise it anyway)."""
-    if isinstance(lens, PerCutout):
-        return jax.lax.map(lambda a: ray_shoot(*a), (lens.lens, x, y))
-    return jax.lax.map(lambda a: ray_shoot(lens, *a), (x, y))
-
-
-def _rows_per_block(n_rows: int, unit: int, width: int) -> int:
-    """The largest divisor ``k`` of ``n_rows`` with ``k * unit * width <= BLOCK_POINTS`` (>= 1)."""
-    best = 1
-    for k in range(1, n_rows + 1):
-        if n_rows % k == 0 and k * unit * width <= BLOCK_POINTS:
-            best = k
-    return best
-
-
-def blocked_basis(
-    problem: CutoutProblem, lens: Lens | None, light: LightProfile
-) -> Float[Array, "n_b n_cut H W"]:
-    """``problem.apply_blur(light.basis(ray_shoot(lens_k, x_k, y_k)))`` on every cutout
-    (``lens=None``: unlensed), evaluated in blocks of sub-pixel rows of about
-    :data:`BLOCK_POINTS` points (a ``lax.map`` over cutouts, then over blocks).
-
-    On the full supersampled grid at once the ray shooting and the basis are memory-bound
-    (e.g. the EPL series: 177 ns a point at 47k points vs 75 in blocks). With a Gaussian PSF
-    and ``bin_first`` the ``s x s`` sub-pixels are averaged inside each block, so the
-    supersampled basis images are never stored whole; the values equal the unblocked path to
-    rounding. Within a block an ``optimization_barrier`` keeps the ray-shot coordinates
-    materialised once (see :func:`ray_shoot_cutouts`)."""
-    s = problem.supersampling
-    n_cut, hs, ws = problem.x.shape
-    bin_here = problem.bin_first and s > 1 and not isinstance(problem.blur, pixel_psf.PixelBlur)
-    unit = s if bin_here else 1
-    k = _rows_per_block(hs // unit, unit, ws)
-    rows = k * unit
-    n_blocks = hs // rows
-
-    def block(lens_k, xb, yb):
-        if lens_k is not None:
-            xb, yb = jax.lax.optimization_barrier(ray_shoot(lens_k, xb, yb))
-        sb = light.basis(xb, yb)  # (n_b, rows, ws)
-        if bin_here:
-            sb = sb.reshape(sb.shape[0], k, s, ws // s, s).mean(axis=(-3, -1))
-        return sb
+    A ``lax.map`` over the cutouts, then over blocks of rows of about :data:`BLOCK_POINTS`
+    points, not a ``vmap``: on a whole supersampled cutout at once a lens such as the EPL
+    (its series) is memory-bound (177 ns a point at 47k points vs 75 in blocks), and a loop
+    body is a fusion boundary, so the ray-shot coordinates are materialised once. Fused into
+    the consumers instead (XLA on CPU fuses the deflection into every basis image computed from
+    it, e.g. the 21 shapelets), the deflection was recomputed per basis function: the value of
+    the design matrix took 96 ms instead of 7.8 ms (4 CurvedArcSIE cutouts of 40 x 40, s = 1,
+    Sérsic + 21 shapelets). The basis images themselves are evaluated on all points at once:
+    in row blocks too their reverse mode was ~1.6x slower (CAB likelihood at s = 3)."""
+    n_cut, hs, ws = x.shape
+    k = _rows_per_block(hs, ws)
 
     def cutout(lens_k, xk, yk):
-        xk = xk.reshape(n_blocks, rows, ws)
-        yk = yk.reshape(n_blocks, rows, ws)
-        out = jax.lax.map(lambda a: block(lens_k, *a), (xk, yk))  # (n_blocks, n_b, r, w)
-        out = jnp.moveaxis(out, 0, 1)
-        return out.reshape(out.shape[0], n_blocks * out.shape[2], out.shape[3])
+        xb, yb = xk.reshape(hs // k, k, ws), yk.reshape(hs // k, k, ws)
+        bx, by = jax.lax.map(lambda a: ray_shoot(lens_k, *a), (xb, yb))
+        return bx.reshape(hs, ws), by.reshape(hs, ws)
 
     if isinstance(lens, PerCutout):
-        sb = jax.lax.map(lambda a: cutout(*a), (lens.lens, problem.x, problem.y))
-    else:
-        sb = jax.lax.map(lambda a: cutout(lens, *a), (problem.x, problem.y))
-    sb = jnp.moveaxis(sb, 0, 1)  # (n_b, n_cut, rows, cols)
-    return problem.blur(sb) if bin_here else problem.apply_blur(sb)
+        return jax.lax.map(lambda a: cutout(*a), (lens.lens, x, y))
+    return jax.lax.map(lambda a: cutout(lens, *a), (x, y))
 
 
 def source_columns(
     problem: CutoutProblem, lens: Lens, source_light: LightProfile
 ) -> Float[Array, "n_src n_cut H W"]:
     """The lensed, binned, PSF-convolved basis images of ``source_light`` on every cutout."""
-    return blocked_basis(problem, lens, source_light)
+    bx, by = ray_shoot_cutouts(lens, problem.x, problem.y)
+    return problem.apply_blur(source_light.basis(bx, by))
 
 
 def lens_light_columns(
@@ -141,7 +104,7 @@ def lens_light_columns(
 ) -> Float[Array, "n_ll n_cut H W"]:
     """The unlensed, binned, PSF-convolved basis images of ``lens_light`` on every cutout
     (evaluated at each cutout's own sky coordinates: one global model for all cutouts)."""
-    return blocked_basis(problem, None, lens_light)
+    return problem.apply_blur(lens_light.basis(problem.x, problem.y))
 
 
 def point_source_columns(
