@@ -1,13 +1,14 @@
-"""The cutout likelihood at supersampling s, value and value+grad, for several block sizes of
-the design matrix (``jaxcab.likelihood.design.BLOCK_POINTS``), same run.
+"""The cutout likelihood at supersampling s, value and value+grad, for several ray-shooting
+block sizes of the design matrix (``jaxcab.likelihood.design.BLOCK_POINTS``), same run.
 
     .venv/bin/python benchmarks/bench_design_blocks.py [--s 3] [--lens cab|macro]
         [--blocks 4096,16384,100000000]
 
 Set-up of ``bench_likelihood.py`` (200 x 200 frame, four 40 x 40 cutouts, Sérsic + n_max 5
 shapelets, 4 point sources); ``--lens cab``: four CurvedArcSIE (PerCutout), ``macro``: the
-EPL + shear shared by the cutouts. A block size above the sub-pixels of a cutout is one block
-a cutout (binning still inside it). Prints median times (ms), compile seconds, log L.
+EPL + shear shared by the cutouts. The blocks are those of the ray shooting
+(``ray_shoot_cutouts``); a block size above the sub-pixels of a cutout is one block a cutout.
+Prints median times (ms), compile seconds, log L.
 """
 
 from __future__ import annotations

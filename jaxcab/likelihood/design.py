@@ -60,7 +60,8 @@ BLOCK_POINTS = 4096
 
 def _rows_per_block(n_rows: int, width: int) -> int:
     """The largest divisor ``k`` of ``n_rows`` with ``k * width <= BLOCK_POINTS`` (>= 1)."""
-    return max(k for k in range(1, n_rows + 1) if n_rows % k == 0 and k * width <= BLOCK_POINTS)
+    fits = [k for k in range(2, n_rows + 1) if n_rows % k == 0 and k * width <= BLOCK_POINTS]
+    return max(fits, default=1)
 
 
 def ray_shoot_cutouts(
