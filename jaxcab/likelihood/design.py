@@ -9,8 +9,8 @@ pixel, zero on padded pixels:
 
 - source columns: ``blur(basis(ray_shoot(lens_k, x_k, y_k)))`` on the supersampled,
   margin-extended grid of cutout ``k``, with ``lens_k`` the shared lens or the ``k``-th lens of
-  a :class:`~jaxcab.likelihood.problem.PerCutout`; the ray shooting and the basis are
-  evaluated on all cutouts at once (one vmap, no Python loop over cutouts);
+  a :class:`~jaxcab.likelihood.problem.PerCutout`; the ray shooting in blocks of sub-pixel
+  rows (:func:`ray_shoot_cutouts`), the basis on all cutouts at once (no Python loop);
 - lens-light columns: ``blur(lens_light.basis(x_k, y_k))``, unlensed, same grids and PSF;
 - point-source columns: the PSF of a unit-flux source at ``(x_j, y_j)`` on each cutout's
   pixels: the Gaussian integrated over pixels (:func:`~jaxcab.imaging.psf.point_source_basis_xy`)
@@ -54,21 +54,42 @@ def check_lens(problem: CutoutProblem, lens: Lens) -> None:
         raise ValueError(f"lens must be a LensProfile or PerCutout, got {type(lens).__name__}")
 
 
+BLOCK_POINTS = 4096
+"""Target number of sub-pixels per ray-shooting block of :func:`ray_shoot_cutouts`."""
+
+
+def _rows_per_block(n_rows: int, width: int) -> int:
+    """The largest divisor ``k`` of ``n_rows`` with ``k * width <= BLOCK_POINTS`` (>= 1)."""
+    fits = [k for k in range(2, n_rows + 1) if n_rows % k == 0 and k * width <= BLOCK_POINTS]
+    return max(fits, default=1)
+
+
 def ray_shoot_cutouts(
     lens: Lens, x: Float[Array, "n_cut Hs Ws"], y: Float[Array, "n_cut Hs Ws"]
 ) -> tuple[Float[Array, "n_cut Hs Ws"], Float[Array, "n_cut Hs Ws"]]:
     """Source-plane positions of points stacked on a leading cutout axis: through the one
     lens, or through lens ``k`` for cutout ``k`` for a :class:`PerCutout`.
 
-    A ``lax.map`` over the cutouts, not a ``vmap``: its loop body is a fusion boundary, so the
-    ray-shot coordinates are materialised once. Fused into the consumers instead (XLA on CPU
-    fuses the deflection into every basis image computed from it, e.g. the 21 shapelets,
-    gathering the Hermite functions), the deflection was recomputed per basis function: the
-    value of the design matrix took 96 ms instead of 7.8 ms (4 CurvedArcSIE cutouts of 40 x 40,
-    s = 1, Sérsic + 21 shapelets). Gradients are unaffected (they materialise it anyway)."""
+    A ``lax.map`` over the cutouts, then over blocks of rows of about :data:`BLOCK_POINTS`
+    points, not a ``vmap``: on a whole supersampled cutout at once a lens such as the EPL
+    (its series) is memory-bound (177 ns a point at 47k points vs 75 in blocks), and a loop
+    body is a fusion boundary, so the ray-shot coordinates are materialised once. Fused into
+    the consumers instead (XLA on CPU fuses the deflection into every basis image computed from
+    it, e.g. the 21 shapelets), the deflection was recomputed per basis function: the value of
+    the design matrix took 96 ms instead of 7.8 ms (4 CurvedArcSIE cutouts of 40 x 40, s = 1,
+    Sérsic + 21 shapelets). The basis images themselves are evaluated on all points at once:
+    in row blocks too their reverse mode was ~1.6x slower (CAB likelihood at s = 3)."""
+    n_cut, hs, ws = x.shape
+    k = _rows_per_block(hs, ws)
+
+    def cutout(lens_k, xk, yk):
+        xb, yb = xk.reshape(hs // k, k, ws), yk.reshape(hs // k, k, ws)
+        bx, by = jax.lax.map(lambda a: ray_shoot(lens_k, *a), (xb, yb))
+        return bx.reshape(hs, ws), by.reshape(hs, ws)
+
     if isinstance(lens, PerCutout):
-        return jax.lax.map(lambda a: ray_shoot(*a), (lens.lens, x, y))
-    return jax.lax.map(lambda a: ray_shoot(lens, *a), (x, y))
+        return jax.lax.map(lambda a: cutout(*a), (lens.lens, x, y))
+    return jax.lax.map(lambda a: cutout(lens, *a), (x, y))
 
 
 def source_columns(
