@@ -24,9 +24,9 @@ import equinox as eqx
 import jax
 
 import jaxcab.likelihood.design as design
-from jaxcab.imaging.simulate import simulate_image
 from jaxcab.light.shapelets import Shapelets
 from jaxcab.likelihood import PerCutout, log_likelihood, make_data, make_problem
+from jaxcab.likelihood.simulate import simulate_image
 
 
 def main():

@@ -3,7 +3,7 @@
 :func:`frame_model` renders the model image of a whole frame from models whose amplitudes are
 set (no linear solve): the lensed extended source, the optional lens light (both on the frame
 grown by a PSF margin and supersampled, in row blocks, binned and PSF-convolved as
-:func:`~jaxcab.imaging.simulate.simulate_image` does) and the point sources.
+:func:`~jaxcab.likelihood.simulate.simulate_image` does) and the point sources.
 :func:`frame_log_likelihood` scores it against the data with lenstronomy's
 ``ImageData.log_likelihood``: ``-1/2 sum mask (data - model)² / C``, ``C`` the model-based
 variance ``sigma_bkg² + max(model, 0) / t_exp`` or the square of a given noise map.
@@ -27,9 +27,9 @@ from jaxcab.imaging import pixel_psf
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, variance
 from jaxcab.imaging.psf import GaussianPSF, point_source_image, required_margin
-from jaxcab.imaging.simulate import render_arc
 from jaxcab.light.base import LightProfile
 from jaxcab.light.point_source import PointSources
+from jaxcab.likelihood.simulate import render_arc
 from jaxcab.mass.base import LensProfile
 
 
