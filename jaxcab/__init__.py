@@ -8,9 +8,7 @@ optional parts (NUTS, campaigns, COOLEST, figures) load only when asked for.
 
 from __future__ import annotations
 
-import importlib
-
-from jaxcab._runtime import enable_float64
+from jaxcab._runtime import enable_float64, lazy_exports
 
 enable_float64()
 
@@ -69,16 +67,4 @@ _SUBMODULES = frozenset((
 __all__ = sorted((*_EXPORTS, "stats"))
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    elif name in _SUBMODULES:
-        value = importlib.import_module(f"{__name__}.{name}")
-    else:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    globals()[name] = value  # later lookups skip __getattr__
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS, *_SUBMODULES})
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, _SUBMODULES)

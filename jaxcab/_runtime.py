@@ -65,3 +65,27 @@ def enable_compilation_cache(path: str | Path | None = None, *,
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_s))
     return folder
+
+
+def lazy_exports(package: str, exports: dict[str, str], submodules: frozenset[str] = frozenset()):
+    """Module ``__getattr__`` and ``__dir__`` for ``package``: each name of ``exports``
+    (name -> module) is imported from its module when first used, each of ``submodules`` is
+    imported as ``package.name``; the value is then cached in the package's namespace."""
+    import importlib
+
+    namespace = vars(sys.modules[package])
+
+    def __getattr__(name: str):
+        if name in exports:
+            value = getattr(importlib.import_module(exports[name]), name)
+        elif name in submodules:
+            value = importlib.import_module(f"{package}.{name}")
+        else:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        namespace[name] = value  # later lookups skip __getattr__
+        return value
+
+    def __dir__() -> list[str]:
+        return sorted({*namespace, *exports, *submodules})
+
+    return __getattr__, __dir__

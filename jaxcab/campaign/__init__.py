@@ -11,9 +11,9 @@ reports (paper Figs. summary_FR_prediction and slope_vs_pred_error, Table sys_un
 
 from __future__ import annotations
 
-import importlib
-
 # name -> module, imported when first used (dask and the fit stack load only then)
+from jaxcab._runtime import lazy_exports
+
 _EXPORTS: dict[str, str] = {
     **dict.fromkeys(("RunSummary", "run_campaign"), "jaxcab.campaign.runner"),
     **dict.fromkeys(("FIT_DEFAULTS", "METHODS", "CampaignSpec", "Task", "load_spec",
@@ -25,13 +25,4 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

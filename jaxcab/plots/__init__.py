@@ -4,7 +4,7 @@ load the fit stack that ``plot_fit`` needs."""
 
 from __future__ import annotations
 
-import importlib
+from jaxcab._runtime import lazy_exports
 
 _EXPORTS: dict[str, str] = {
     **dict.fromkeys(("FluxRatioSet", "plot_flux_ratio_corner"), "jaxcab.plots.corner"),
@@ -16,13 +16,4 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
