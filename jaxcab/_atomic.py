@@ -82,3 +82,10 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
 def write_text_atomic(path: str | Path, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically (see the module docstring)."""
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def save_figure(fig, path: str | Path, **savefig_kw) -> None:
+    """``fig.savefig`` to ``path`` atomically (the format from the suffix of ``path``)."""
+    fmt = savefig_kw.pop("format", Path(path).suffix.lstrip(".") or None)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt, **savefig_kw)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcab._atomic import save_figure
 from jaxcab.lensing import curved_arc_quantities, magnification
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
@@ -171,6 +172,6 @@ def run_lens_demo(out_dir: str | Path = "jaxcab_demo", *, beta=(0.03, -0.02), lo
     fig = plot_lens_overview(lens, beta, images, cab, crit, caus, extent=2.5,
                              title="EPL + shear + multipoles (m = 1, 3, 4)")
     path = out / "lens_demo.png"
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     log(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
     return {"lens": lens, "images": images, "cab": cab, "figure": path}

@@ -28,6 +28,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxcab._atomic import save_figure, write_text_atomic
 from jaxcab.fit.cab import fit_cab
 from jaxcab.fit.macro import fit_macromodel
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
@@ -237,7 +238,7 @@ def write_figures(folder: str | Path, mock: Mock, fits: dict, *, dpi: int = 110)
             continue
         fig = plot_fit(view, title=name)
         paths.append(folder / f"fit_{method}.png")
-        fig.savefig(paths[-1], dpi=dpi)
+        save_figure(fig, paths[-1], dpi=dpi)
         plt.close(fig)
     sets = []
     for method, (res, _, _) in fits.items():
@@ -270,7 +271,7 @@ def write_figures(folder: str | Path, mock: Mock, fits: dict, *, dpi: int = 110)
         fig = plot_flux_ratio_corner(sets, mock.truth.log_flux_ratios,
                                      observed=mock.truth.observed_log_flux_ratios, title=name)
         paths.append(folder / "flux_ratio_corner.png")
-        fig.savefig(paths[-1], dpi=dpi)
+        save_figure(fig, paths[-1], dpi=dpi)
         plt.close(fig)
     return paths
 
@@ -313,7 +314,7 @@ def write_report(folders, *, log: Callable[[str], None] = print, figures: bool =
         notes += [f"note: {METHOD_LABELS[m]} has no sigma (fitted without --sample): deltaF "
                   f"uses sigma_meas only" for m, (res, _, _) in fits.items() if res.sigma is None]
         text = format_rows(rows) + notes
-        (Path(folder) / "flux_ratios.txt").write_text("\n".join(text) + "\n")
+        write_text_atomic(Path(folder) / "flux_ratios.txt", "\n".join(text) + "\n")
         if figures:
             for p in write_figures(folder, mock, fits):
                 log(f"      wrote {p}")
@@ -322,5 +323,5 @@ def write_report(folders, *, log: Callable[[str], None] = print, figures: bool =
     for line in lines:
         log(line)
     if table_path is not None:
-        Path(table_path).write_text("\n".join(lines) + "\n")
+        write_text_atomic(table_path, "\n".join(lines) + "\n")
     return all_rows

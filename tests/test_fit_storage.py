@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import jaxcab  # noqa: F401  (float64)
+from jaxcab._atomic import _umask
 from jaxcab.fit import FitResult, MacroModel
 from jaxcab.fit.storage import TYPES, load_result, save_result
 
@@ -79,3 +80,38 @@ def test_only_registered_types_are_stored(tmp_path):
     bad = FitResult(**{**r.__dict__, "search": {"info": Foreign()}})
     with pytest.raises(ValueError, match="cannot store"):
         save_result(tmp_path / "x.npz", bad)
+
+
+def test_fit_files_are_written_atomically_with_normal_modes(tmp_path, monkeypatch):
+    import os
+
+    path = save_result(tmp_path / "fit.npz", _result())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.npz"]  # no temporary left
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~_umask()
+    # a writer that fails midway leaves the old file untouched and no temporary
+    good = path.read_bytes()
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(RuntimeError):
+        save_result(path, _result())
+    assert path.read_bytes() == good
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.npz"]
+
+
+def test_figures_are_saved_atomically(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxcab._atomic import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    save_figure(fig, tmp_path / "f.png", dpi=50)
+    plt.close(fig)
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png"]

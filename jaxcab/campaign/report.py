@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcab._atomic import atomic_path, save_figure, write_text_atomic
 from jaxcab.campaign.spec import METHODS
 from jaxcab.campaign.store import Store
 from jaxcab.stats import PAIR_LABELS, SIGMA_MEAS, systematic_covariance
@@ -183,9 +184,9 @@ def systematics_table(results: list[dict], n_boot: int = 1000, seed: int = 0) ->
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
-        path.write_text("")
+        write_text_atomic(path, "")
         return
-    with open(path, "w", newline="") as fh:
+    with atomic_path(path) as tmp, open(tmp, "x", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
@@ -244,7 +245,7 @@ def plot_prediction_errors(rows: list[dict], path: Path) -> None:
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -271,7 +272,7 @@ def plot_slope_vs_error(results: list[dict], systematics: list[dict], path: Path
         ax.set_ylabel(r"$S_{ij}$")
         ax.set_title(f"{g} (sigma_s = {sig[g]:.3f})", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -300,7 +301,7 @@ def write_report(campaign_dir: str | Path, out: str | Path | None = None) -> Pat
     timing = np.array([r["timings"]["total_s"] for r in results])
     spec_file = Path(campaign_dir) / "spec.toml"
     if spec_file.is_file():
-        (out / "spec.toml").write_text(spec_file.read_text())
+        write_text_atomic(out / "spec.toml", spec_file.read_text())
     md = [f"# Campaign `{store.name}`\n",
           f"Made by `jaxcab campaign report {campaign_dir}` from the spec in `spec.toml` "
           "(copied here).\n",
@@ -326,5 +327,5 @@ def write_report(campaign_dir: str | Path, out: str | Path | None = None) -> Pat
         md.append("## Failed tasks\n")
         md += [f"- `{tid}`: {store.failure(tid)['error'][:200]}\n"
                for tid in sorted(store.failed_ids())]
-    (out / "report.md").write_text("\n".join(md))
+    write_text_atomic(out / "report.md", "\n".join(md))
     return out / "report.md"

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcab._atomic import write_text_atomic
 from jaxcab.campaign.report import (
     SIGMA_MEAS,
     _md_table,
@@ -134,5 +135,5 @@ def write_robustness_report(base_dir: str | Path, variant_dirs: list[str | Path]
           "## False positives vs the smooth truth\n", _md_table(fp)]
     if tp:
         md += ["## True positives (see `jaxcab campaign report`)\n", _md_table(tp)]
-    (out / "report.md").write_text("\n".join(md))
+    write_text_atomic(out / "report.md", "\n".join(md))
     return out / "report.md"

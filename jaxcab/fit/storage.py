@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxcab._atomic import atomic_path
 from jaxcab._npz import read_npz_json
 from jaxcab.fit.global_search import PointSourceCandidates, SearchInfo
 from jaxcab.fit.results import CABResult, FitResult
@@ -137,7 +138,7 @@ def save_result(path: str | Path, result: FitResult | CABResult, *,
         raise ValueError(f"info must be JSON-serialisable ({err})") from err
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "xb") as fh:
         np.savez_compressed(fh, **arrays)
     return path
 
