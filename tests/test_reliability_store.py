@@ -187,3 +187,22 @@ def test_one_run_per_store_and_stale_locks_are_taken_over(tmp_path, client):
     (out / "lock").write_text(dead)
     s = run_campaign(spec, out, client=client, task_fn=quick_task, progress=False)
     assert s.done == 3
+
+
+def test_cli_says_in_one_line_that_another_run_holds_the_store(tmp_path, capsys):
+    from jaxcab.cli import main
+
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(SPEC)
+    out = tmp_path / "c"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert main(["campaign", "run", str(spec_file), "--out", str(out), "--workers", "1"]) == 3
+    finally:
+        holder.kill()
+        holder.wait()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"pid {holder.pid}" in err[0] and str(out) in err[0]

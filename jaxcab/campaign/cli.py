@@ -6,6 +6,7 @@ Wire them into a parser with :func:`add_campaign_parser` and dispatch with
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -61,8 +62,9 @@ def cmd_run(args) -> int:
                                                      args.threads_per_worker)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
-    from jaxcab.campaign.runner import default_threads, run_campaign
+    from jaxcab.campaign.runner import CampaignStalled, default_threads, run_campaign
     from jaxcab.campaign.spec import load_spec
+    from jaxcab.campaign.store import StoreLocked
 
     spec = load_spec(args.spec)
     out = Path(args.out) if args.out else Path("campaigns") / spec.name
@@ -79,6 +81,9 @@ def cmd_run(args) -> int:
     except KeyboardInterrupt:
         print(f"interrupted: finished tasks are in {out}; rerun the same command to resume")
         return 130
+    except (CampaignStalled, StoreLocked) as err:
+        print(f"jaxcab campaign run: {err}; finished tasks are in {out}", file=sys.stderr)
+        return 3
     finally:
         if client is not None:
             client.close()
