@@ -625,7 +625,7 @@ def _unblocked_source_columns(problem, lens, source):
 def _blocked_case(truth, images, s, cab):
     source, _, cutouts = truth
     problem = make_problem(FRAME, cutouts, PSF_, s)
-    lens = PerCutout(CurvedArcSIE.from_lens(LENS, images.x, images.y)) if cab else LENS
+    lens = PerCutout(cab_from_lens(LENS, images.x, images.y)) if cab else LENS
     return problem, lens, fit_source(source)
 
 

@@ -8,6 +8,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcab.fit._inputs import image_positions as images_of
 from jaxcab.fit._inputs import truth_source
 from jaxcab.fit.results import FitResult
 from jaxcab.fit.setups import CABModel, cab_model_from_lens, with_lens_light
@@ -37,7 +38,7 @@ def lens_light_components(mock, lens_light="auto", image_positions=None) -> list
     if isinstance(lens_light, int | np.integer) and not isinstance(lens_light, bool):
         if lens_light < 0:
             raise ValueError(f"lens_light must be >= 0 components, got {lens_light}")
-        x, y = image_positions(mock) if image_positions is None else image_positions
+        x, y = images_of(mock) if image_positions is None else image_positions
         r = float(np.mean(np.hypot(np.asarray(x), np.asarray(y))))
         factors = [0.5, 0.15, 1.5, 0.05, 4.0]
         return [dict(R_sersic=factors[k % 5] * r, n_sersic=4.0, q=0.9, phi=0.0,

@@ -134,4 +134,3 @@ def _problem_and_data(source, images=None):
     return inp.source, inp.problem, inp.data
 
 
-_quasar_positions = image_positions
