@@ -42,6 +42,7 @@ def test_demo_rejects_unknown_size(tmp_path):
     assert set(SIZES) == {"tiny", "quick", "standard", "full"}
 
 
+@pytest.mark.slow
 def test_lens_demo_still_runs(tmp_path):
     out = run_lens_demo(tmp_path, log=lambda s: None)
     assert out["figure"].is_file() and len(out["images"].x) == 4

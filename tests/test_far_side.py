@@ -74,6 +74,7 @@ def test_exclude_pixels_shrinks_the_likelihood_mask_only(mock):
     assert float(r_cut.chi2) < float(r_all.chi2)
 
 
+@pytest.mark.slow
 def test_fit_cab_exclude(mock):
     none = fit_cab(mock, 2, "truth", max_steps=5)
     same = fit_cab(mock, 2, "truth", max_steps=5, exclude=np.zeros(mock.frame.shape, bool))

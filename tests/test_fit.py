@@ -222,6 +222,7 @@ def test_broken_fit_is_reported_not_converged(mock, noiseless_fit):
     assert np.all(np.isnan(r.log_flux_ratios))  # no estimator from failed fits
 
 
+@pytest.mark.slow
 def test_fits_one_by_one_equal_the_vmapped_batch(mock):
     """batch_size only changes how the (realisation, start) fits are scheduled in the
     compiled loop (one by one on CPU by default, all vmapped with 0), not their results."""

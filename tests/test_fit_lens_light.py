@@ -44,6 +44,7 @@ def test_cab_with_lens_light_recovers_the_flux_ratios(mock):
     assert float(bare.losses[0].min()) > float(r.losses[0].min()) + 100.0
 
 
+@pytest.mark.slow
 def test_macro_lens_light_is_passed_to_cab(mock):
     macro = fit_macromodel(mock, init="truth", n_starts=1, max_steps=20, polish=False)
     assert macro.model.n_lens_light == 1

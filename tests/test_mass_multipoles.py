@@ -279,7 +279,8 @@ def _deflection(p, x, y):
     return p.deflection(x, y)
 
 
-@pytest.mark.parametrize("m", MS)
+@pytest.mark.parametrize("m", [m if m == 3 else pytest.param(m, marks=pytest.mark.slow)
+                               for m in MS])
 def test_vmapped_parameter_gradient_equals_loop(rng, m):
     """grad w.r.t. q under vmap over models (the batched multi-start fits): finite at q = 1
     and in both branches of S_k (a vmapped cond differentiates both), equal to a loop. Mixing
@@ -351,8 +352,8 @@ def test_good_input_builds():
     assert EllipticalMultipole(**{**GOOD, "m": np.int64(3), "q": 1.0}).m == 3
 
 
-@pytest.mark.parametrize("m", MS)
-@pytest.mark.parametrize("q", [0.3, 1.0])
+@pytest.mark.parametrize("m,q", [(m, q) if m == 3 else pytest.param(m, q, marks=pytest.mark.slow)
+                                 for m in MS for q in (0.3, 1.0)])
 def test_closed_form_jvp_equals_autodiff(rng, m, q):
     """The custom JVP (closed-form Hessian in x, y; autodiff in the parameters) against plain
     autodiff of the deflection, forward and reverse, one order up (the derivative of the

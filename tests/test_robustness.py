@@ -117,6 +117,7 @@ def test_robustness_check_rejects_bad_variants(mock):
         cab_robustness_check(mock, {"base": {}, "bad": 3})
 
 
+@pytest.mark.slow
 def test_source_order_is_validated_and_reaches_the_fit(mock):
     with pytest.raises(ValueError, match="n_max"):
         MacroModel(n_max=-1)
