@@ -17,28 +17,21 @@ Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--cab N] [--fast
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 import jaxcab
-from jaxcab.io.real_quads import load_real_quad
-
-LENSES = ("PSJ1606-2333", "J0405-3308", "J1251+2935", "J0259-1635")
-PAIRS = ("F01", "F02", "F03", "F12", "F13", "F23")
+from jaxcab.io.real_quads import SHARED_LENSES, find_real_quads, load_real_quad
+from jaxcab.stats import PAIR_LABELS
 
 
 def default_root() -> Path:
-    env = os.environ.get("JAXCAB_REAL_QUADS")
-    if env:
-        return Path(env)
-    for base in Path(__file__).resolve().parents[1:4]:
-        p = base / "shared" / "data" / "real_quads"
-        if p.is_dir():
-            return p
-    raise SystemExit("real_quads folder not found: pass --root or set JAXCAB_REAL_QUADS")
+    root = find_real_quads(__file__)
+    if root is None:
+        raise SystemExit("real_quads folder not found: pass --root or set JAXCAB_REAL_QUADS")
+    return root
 
 
 def report(lens: str, q, macro, cab, wall: float) -> str:
@@ -56,7 +49,7 @@ def report(lens: str, q, macro, cab, wall: float) -> str:
         "(imaging chi2_red plus the position and prior terms)",
         f"{'':4} {'MIRI':>14} {'macro':>8} {'dF':>6}" + (f" {'CAB':>14} {'dF':>6}" if cab else ""),
     ]
-    for k, name in enumerate(PAIRS):
+    for k, name in enumerate(PAIR_LABELS):
         fm = float(macro.log_flux_ratios[k])
         dfm = (fm - f_obs[k]) / s_obs[k]
         row = f"{name:4} {f_obs[k]:7.3f}+-{s_obs[k]:.3f} {fm:8.3f} {dfm:6.1f}"
@@ -72,7 +65,7 @@ def report(lens: str, q, macro, cab, wall: float) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("lenses", nargs="*", default=list(LENSES))
+    ap.add_argument("lenses", nargs="*", default=list(SHARED_LENSES))
     ap.add_argument("--root", type=Path, default=None)
     ap.add_argument("--cab", type=int, default=0, help="CAB noise realisations (0: none)")
     ap.add_argument("--fast", action="store_true", help="fewer starts (a smoke run)")

@@ -4,38 +4,22 @@ The folder is ``$JAXCAB_REAL_QUADS``, or ``shared/data/real_quads`` beside the c
 ``../shared``) or one level higher (a git worktree under ``wt/``).
 """
 
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import jaxcab  # noqa: F401  (float64)
-from jaxcab.io.real_quads import load_real_quad
+from jaxcab.io.real_quads import SHARED_LENSES, find_real_quads, load_real_quad
 from jaxcab.lensing import magnification
 from jaxcab.light.point_source import PointSources
 from jaxcab.likelihood.imaging import psf_variance, psf_variance_amplitudes
 from jaxcab.likelihood.problem import make_data, problem_for
 
-LENSES = ("PSJ1606-2333", "J0405-3308", "J1251+2935", "J0259-1635")
-
-
-def real_quads_dir() -> Path | None:
-    env = os.environ.get("JAXCAB_REAL_QUADS")
-    if env:
-        return Path(env)
-    for base in Path(__file__).resolve().parents[1:4]:
-        p = base / "shared" / "data" / "real_quads"
-        if p.is_dir():
-            return p
-    return None
-
-
-ROOT = real_quads_dir()
+ROOT = find_real_quads(__file__)
 pytestmark = pytest.mark.skipif(ROOT is None, reason="shared real_quads folder not found")
 
 
-@pytest.mark.parametrize("lens", LENSES)
+@pytest.mark.parametrize("lens", SHARED_LENSES)
 def test_load_real_quad(lens):
     q = load_real_quad(ROOT / lens)
     obs = q.observation

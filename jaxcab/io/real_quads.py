@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +107,24 @@ class RealQuad:
             names.append(name)
             kws.append(kw)
         return light_from_lenstronomy(names, kws)
+
+
+SHARED_LENSES = ("PSJ1606-2333", "J0405-3308", "J1251+2935", "J0259-1635")
+"""The four systems of the project's shared ``data/real_quads`` folder."""
+
+
+def find_real_quads(start: str | Path) -> Path | None:
+    """The ``real_quads`` folder: ``$JAXCAB_REAL_QUADS`` if set, else the first
+    ``shared/data/real_quads`` found in ``start`` or up to three folders above it; None if
+    there is none."""
+    env = os.environ.get("JAXCAB_REAL_QUADS")
+    if env:
+        return Path(env)
+    for base in Path(start).resolve().parents[:4]:
+        p = base / "shared" / "data" / "real_quads"
+        if p.is_dir():
+            return p
+    return None
 
 
 def _npz_path(folder: Path) -> Path:
