@@ -40,7 +40,7 @@ import numpy as np
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import MacroModel, fit_macromodel, minimise
-from jaxcab.fit.optimise import _value_and_grad
+from jaxcab.fit.optimise import Objective, value_and_grad
 from jaxcab.imaging.cutouts import cutout_mask
 from jaxcab.lensing import magnification, ray_shoot
 from jaxcab.likelihood import ImagePositions, make_data, make_problem
@@ -55,9 +55,7 @@ FWHM = 2.0 * np.sqrt(2.0 * np.log(2.0))
 def neg_log_l(setup, problem, data, positions, params) -> float:
     """jaxcab's -log L (no prior: u_ref = u) at constrained ``params``."""
     u = setup.space.to_unconstrained(params)
-    f0 = None if data.fixed_variance is None else data.fixed_variance
-    loss, _ = _value_and_grad(setup, problem, positions, 10.0, u, u, data.data,
-                              data.solve_variance, f0, data.noise)
+    loss, _ = value_and_grad(Objective(setup, problem, positions, u), u, data)
     return float(loss)
 
 

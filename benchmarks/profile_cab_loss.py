@@ -32,7 +32,8 @@ import jax.numpy as jnp
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit._init import cab_init
 from jaxcab.fit._inputs import _problem_and_data
-from jaxcab.fit.optimise import _loss_u
+from jaxcab.fit.optimise import Objective
+from jaxcab.likelihood import CutoutData
 from jaxcab.likelihood.design import design_matrix, ray_shoot_cutouts
 from jaxcab.likelihood.imaging import _solve_one
 from jaxcab.mocks import Mock, make_mock
@@ -157,8 +158,8 @@ def main() -> None:
 
     @eqx.filter_jit
     def loss(u_, prob, dat):
-        return _loss_u(model, prob, None, 10.0, u, u_, dat.data, dat.solve_variance, None,
-                       dat.noise)
+        return Objective(model, prob, None, u)(
+            u_, CutoutData(dat.data, dat.solve_variance, dat.noise, None))
 
     loss_vg = eqx.filter_jit(jax.value_and_grad(loss))
     rows.append(("whole loss", timed(loss, u, problem, data, repeat=r),

@@ -104,18 +104,6 @@ def value_and_grad(objective: Objective, u, data: CutoutData):
     return jax.value_and_grad(objective)(u, data)
 
 
-def _loss_u(model, problem, positions, prior_width, u_ref, u, d, var, fixed, noise):
-    """The loss with the former positional arguments (kept for benchmark scripts)."""
-    return Objective(model, problem, positions, u_ref, prior_width)(
-        u, CutoutData(d, var, noise, fixed))
-
-
-def _value_and_grad(model, problem, positions, prior_width, u_ref, u, d, var, fixed, noise):
-    """:func:`value_and_grad` with the former positional arguments."""
-    return value_and_grad(Objective(model, problem, positions, u_ref, prior_width), u,
-                          CutoutData(d, var, noise, fixed))
-
-
 def fd_hessian_of(grad_fn, u, step: float = 1e-4) -> np.ndarray:
     """Symmetrised Hessian of a function by central differences of its (compiled) gradient
     ``grad_fn(u) -> (n,)``: 2 n gradient calls."""
