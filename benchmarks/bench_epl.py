@@ -19,6 +19,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _timing import median_time
 from lenstronomy.LensModel.lens_model import LensModel
 from lenstronomy.Util.param_util import phi_q2_ellipticity
 
@@ -52,16 +53,6 @@ def _compile(fn, *args):
     return compiled, time.perf_counter() - t0
 
 
-def _time(fn, repeats):
-    jax.block_until_ready(fn())  # warm-up (first run of a compiled executable, caches)
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        runs.append(time.perf_counter() - t0)
-    return float(np.median(runs))
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1_000_000)
@@ -85,7 +76,7 @@ def main():
         ("grad wrt 6 params ", grad_params),
     ]:
         compiled, t_compile = _compile(fn, lens, x, y)
-        results[label] = _time(lambda compiled=compiled: compiled(lens, x, y), args.repeats)
+        results[label] = median_time(lambda compiled=compiled: compiled(lens, x, y), args.repeats)
         print(f"jaxcab  {label}: compile {t_compile:.2f} s, median {results[label] * 1e3:.0f} ms")
     run, run_d = results["deflection+Hessian"], results["deflection only   "]
 
@@ -101,8 +92,9 @@ def main():
             center_y=PARAMS["center_y"],
         )
     ]
-    l_run = _time(lambda: (lm.alpha(x_np, y_np, kw), lm.hessian(x_np, y_np, kw)), args.repeats)
-    l_run_d = _time(lambda: lm.alpha(x_np, y_np, kw), args.repeats)
+    l_run = median_time(lambda: (lm.alpha(x_np, y_np, kw), lm.hessian(x_np, y_np, kw)),
+                        args.repeats)
+    l_run_d = median_time(lambda: lm.alpha(x_np, y_np, kw), args.repeats)
     print(
         f"lenstronomy deflection+Hessian: median {l_run * 1e3:.0f} ms; "
         f"deflection only: median {l_run_d * 1e3:.0f} ms"

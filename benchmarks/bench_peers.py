@@ -27,6 +27,7 @@ import time
 import equinox as eqx
 import jax
 import numpy as np
+from _timing import median_time
 from lenstronomy.Data.imaging_data import ImageData
 from lenstronomy.Data.psf import PSF
 from lenstronomy.ImSim.image_model import ImageModel
@@ -57,16 +58,6 @@ def models():
     lens = EPL.from_ellipticity(1.2, 1.1, 0.08, -0.05) + Shear.from_components(0.03, -0.02)
     source = Sersic(20.0, 0.2, 1.5, 0.8, 0.4, 0.05, -0.03)
     return lens, source
-
-
-def median_time(fn, repeats):
-    jax.block_until_ready(fn())
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        runs.append(time.perf_counter() - t0)
-    return float(np.median(runs))
 
 
 def first_call(fn):
