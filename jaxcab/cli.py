@@ -114,11 +114,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fit(sub)
     _add_report(sub)
     try:  # the campaign subcommand lives with the campaign runner, when installed
-        from jaxcab.campaign.cli import add_campaign_parser
+        from jaxcab.campaign.cli import add_calibrate_parser, add_campaign_parser
     except ImportError:
         pass
     else:
         add_campaign_parser(sub)
+        add_calibrate_parser(sub)
     return parser
 
 

@@ -1,7 +1,8 @@
-"""``jaxcab campaign run | status | report | robustness``: the campaign sub-commands.
+"""``jaxcab campaign run | status | report | robustness`` and ``jaxcab calibrate``: the
+campaign sub-commands.
 
-Wire them into a parser with :func:`add_campaign_parser` and dispatch with
-:func:`run_campaign_command` (``args.campaign_command`` is set)."""
+Wire them into a parser with :func:`add_campaign_parser` (and :func:`add_calibrate_parser`);
+the handler is ``args.func``."""
 
 from __future__ import annotations
 
@@ -45,6 +46,69 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     rob.add_argument("--out", default=None, help="report folder (default: BASE/robustness)")
     rob.set_defaults(func=cmd_robustness)
     return p
+
+
+def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``calibrate`` (:func:`jaxcab.campaign.calibrate.calibrate_systematics`)."""
+    p = subparsers.add_parser("calibrate", help="calibrate the CAB's systematic error "
+                              "(sigma_s, c) on high-SNR mocks of a set-up (resumable)")
+    p.add_argument("--case", default="baseline",
+                   choices=("baseline", "multipoles_physical", "subhalo"))
+    p.add_argument("--n-mocks", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cutout-size", type=int, default=40, help="pixels")
+    p.add_argument("--pixel-scale", type=float, default=0.05, help="arcsec")
+    p.add_argument("--psf-sigma", type=float, default=0.08, help="arcsec")
+    p.add_argument("--cab", default="sie", choices=("sie", "sis"))
+    p.add_argument("--p-min", type=float, default=5e5)
+    p.add_argument("--supersampling", type=int, default=1)
+    p.add_argument("--images", default="noisy", choices=("noisy", "noiseless"))
+    p.add_argument("--solver", default="bfgs",
+                   choices=("bfgs", "levenberg_marquardt", "dogleg", "gauss_newton"))
+    p.add_argument("--max-steps", type=int, default=1000)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--scheduler", default=None, help="a running Dask scheduler's address")
+    p.add_argument("--out", default=None, help="campaign folder (default calibrations/<row>)")
+    p.add_argument("--plot", default=None, help="write S against |mu| to this file")
+    p.set_defaults(func=cmd_calibrate)
+    return p
+
+
+def cmd_calibrate(args) -> int:
+    for flag, v in (("--n-mocks", args.n_mocks), ("--workers", args.workers),
+                    ("--cutout-size", args.cutout_size), ("--max-steps", args.max_steps)):
+        if v < 1:
+            raise ValueError(f"{flag} must be >= 1, got {v}")
+    from jaxcab.campaign.calibrate import calibrate_systematics
+
+    client = None
+    if args.scheduler:
+        from dask.distributed import Client
+
+        client = Client(args.scheduler)
+    try:
+        cal = calibrate_systematics(
+            args.case, args.n_mocks, args.seed, cutout_size=args.cutout_size,
+            pixel_scale=args.pixel_scale, psf_sigma=args.psf_sigma, cab=args.cab,
+            p_min=args.p_min, supersampling=args.supersampling, images=args.images,
+            solver=args.solver, max_steps=args.max_steps, out=args.out, client=client,
+            n_workers=args.workers)
+    except KeyboardInterrupt:
+        print("interrupted: finished mocks are kept; rerun the same command to resume")
+        return 130
+    finally:
+        if client is not None:
+            client.close()
+    if args.plot:
+        cal.plot_vs_magnification(args.plot)
+    s = cal.summary()
+    print(f"sigma_s = {s['sigma_s']:.4g} +- {s['sigma_s_err']:.2g}, c = {s['c']:.4g}, "
+          f"PCC = {s['pcc']:.3g} (12-pair convention {s['pcc_12']:.3g}), robust sigma "
+          f"{s['sigma_mad']:.3g}; {s['n_used']} of {s['n_mocks']} mocks used "
+          f"({s['n_certified']} certified); paper {s['paper_sigma_s']}")
+    if s["not_used"]:
+        print("left out: " + ", ".join(s["not_used"]))
+    return 0
 
 
 def _require(path: str, kind: str) -> Path:

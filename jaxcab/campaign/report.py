@@ -35,24 +35,13 @@ import numpy as np
 from jaxcab._atomic import atomic_path, save_figure, write_text_atomic
 from jaxcab.campaign.spec import METHODS
 from jaxcab.campaign.store import Store
-from jaxcab.stats import PAIR_LABELS, SIGMA_MEAS, systematic_covariance
+from jaxcab.campaign.calibrate import calibration_from_results
+from jaxcab.stats import PAIR_LABELS, SIGMA_MEAS
 
 TEN_PERCENT = float(np.log(1.1))
 LEVELS = (3.0, 5.0)
 METHOD_NAMES = {"epl_shear": "EPL+shear", "epl_shear_multipoles": "EPL+shear+multipoles",
                 "cab": "CAB"}
-
-PAPER_SYS = {
-    (2.0, 80, 50, "baseline"): (0.030, 0.24),
-    (2.0, 80, 50, "multipoles_physical"): (0.031, 0.25),
-    (2.0, 80, 50, "subhalo"): (0.034, 0.21),
-    (2.5, 80, 50, "multipoles_physical"): (0.050, 0.22),
-    (2.5, 120, 50, "multipoles_physical"): (0.045, 0.23),
-    (2.5, 80, 25, "multipoles_physical"): (0.045, 0.21),
-}
-"""Table sys_uncert: (cutout size ", PSF sigma mas, pixel mas, case) -> (sigma_s, PCC). The
-paper's dtan lambda_tan = 0 row (0.061, 0.21) needs a CAB variant this library lacks."""
-
 
 def _f(v) -> float:
     return float("nan") if v is None else float(v)
@@ -147,38 +136,29 @@ def true_positive_table(rows: list[dict], sigma_meas: float = SIGMA_MEAS) -> lis
 
 
 def systematics_table(results: list[dict], n_boot: int = 1000, seed: int = 0) -> list[dict]:
-    """Per group with converged CAB fits: sigma_s, PCC (with bootstrap std over mocks) of
-    S = F_true - F_hat, in the layout of Table sys_uncert (+ the paper's value if the row
-    matches)."""
-    rng = np.random.default_rng(seed)
+    """Per group with CAB fits: the :class:`~jaxcab.campaign.calibrate.Calibration` summary
+    (sigma_s, PCC with bootstrap std over mocks, the fits left out, the paper's row of Table
+    sys_uncert where it matches)."""
     out = []
     for (group,), rs in _by(results, "group").items():
-        s_rows = [np.asarray(r["F_true"], float) - np.array([_f(v) for v in
-                                                             r["fits"]["cab"]["F_pred"]])
-                  for r in rs if "cab" in r["fits"] and r["fits"]["cab"]["converged"]]
-        s_rows = [s for s in s_rows if np.all(np.isfinite(s))]
-        if not s_rows:
+        rs = [r for r in rs if "cab" in r["fits"]]
+        if not rs:
             continue
-        s = np.asarray(s_rows)
-        sig, c = systematic_covariance(s)
-        pcc = np.sign(c) * c**2 / sig**2
-        boot = []
-        for _ in range(n_boot if len(s) > 1 else 0):
-            b = s[rng.integers(0, len(s), len(s))]
-            bs, bc = systematic_covariance(b)
-            boot.append((bs, np.sign(bc) * bc**2 / bs**2 if bs > 0 else np.nan))
-        boot = np.asarray(boot) if boot else np.full((1, 2), np.nan)
-        st = rs[0]["settings"]
-        key = (round(st["cutout_size"] * st["pixel_scale"], 2), round(st["psf_sigma"] * 1e3),
-               round(st["pixel_scale"] * 1e3), rs[0]["case"])
-        paper = PAPER_SYS.get(key, (np.nan, np.nan))
-        out.append({"group": group, "cutout_arcsec": key[0], "psf_sigma_mas": key[1],
-                    "pixel_mas": key[2], "case": key[3], "n_mocks": len(s),
-                    "n_failed_or_unconverged": len(rs) - len(s),
-                    "sigma_s": sig, "sigma_s_err": float(np.nanstd(boot[:, 0])),
-                    "pcc": float(pcc), "pcc_err": float(np.nanstd(boot[:, 1])),
-                    "paper_sigma_s": paper[0], "paper_pcc": paper[1],
-                    "median_snr_arc": float(np.median([r["snr_arc"] for r in rs]))})
+        cal = calibration_from_results(rs)
+        if cal.n_used == 0:
+            continue
+        row = cal.summary(n_boot, seed)
+        st = cal.settings
+        out.append({"group": group,
+                    "cutout_arcsec": round(st["cutout_size"] * st["pixel_scale"], 2),
+                    "psf_sigma_mas": round(st["psf_sigma"] * 1e3),
+                    "pixel_mas": round(st["pixel_scale"] * 1e3), "case": st["case"],
+                    "deflector": st["deflector"], "n_mocks": row["n_used"],
+                    "n_failed_or_unconverged": len(rs) - row["n_used"],
+                    "sigma_s": row["sigma_s"], "sigma_s_err": row["sigma_s_err"],
+                    "pcc": row["pcc"], "pcc_err": row["pcc_err"],
+                    "paper_sigma_s": row["paper_sigma_s"], "paper_pcc": row["paper_pcc"],
+                    "median_snr_arc": row["median_snr_arc"]})
     return out
 
 

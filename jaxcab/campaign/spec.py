@@ -41,6 +41,8 @@ from pathlib import Path
 from typing import Any
 
 from jaxcab.fit.macro import MODELS
+from jaxcab.fit.optimise import SOLVERS
+from jaxcab.fit.setups import CAB_DEFLECTORS
 from jaxcab.mocks.make import CASES, check_mock_options
 from jaxcab.mocks.suites import PAPER27_CASES, SUITES, MockSpec, suite_specs
 
@@ -67,12 +69,18 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     cab_n_max=5,            # the CAB source's shapelet order (the paper's 5)
     cab_cutout_size=0,      # the CAB's default cutout side in pixels (0: the mock's cutouts;
                             # else remade around the true images, jaxcab.fit.with_cutout_size)
+    cab_deflector="sie",    # "sie" (SIE + MST) | "sis" (SIS + MST, dtan lambda_tan = 0)
+    certify=False,          # certify each CAB fit (gradient, Hessian: jaxcab.fit.certify)
+    solver="bfgs",          # "bfgs" | "levenberg_marquardt" | "dogleg" (jaxcab.fit.optimise)
+    cab_images="noisy",     # "noisy" (noise realisations) | "noiseless" (the mock's model,
+                            # the data's variance: the bias alone, for calibrations)
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
 #: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
-_LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size")
+_LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size", "cab_deflector", "certify",
+              "solver", "cab_images")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -175,6 +183,12 @@ def _check_fit(fit: dict, where: str) -> dict:
     if 0 < out["cab_cutout_size"] < 10:
         raise ValueError(f"{where}: fit.cab_cutout_size must be 0 (the mock's) or >= 10 "
                          f"pixels, got {out['cab_cutout_size']}")
+    for key, allowed in (("cab_deflector", CAB_DEFLECTORS), ("solver", SOLVERS),
+                         ("cab_images", ("noisy", "noiseless"))):
+        if out[key] not in allowed:
+            raise ValueError(f"{where}: fit.{key} must be one of {allowed}, got {out[key]!r}")
+    if not isinstance(out["certify"], bool):
+        raise ValueError(f"{where}: fit.certify must be true or false, got {out['certify']!r}")
     for key in ("sigma_s", "pcc"):
         v = out[key]
         if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)

@@ -67,7 +67,10 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
 
 
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
+    import jax
+
     from jaxcab.fit import fit_cab, with_cutout_size
+    from jaxcab.fit.optimise import solver_options
 
     sigma_s = float(fit["sigma_s"])
     c = float(np.sqrt(fit["pcc"])) * sigma_s
@@ -77,11 +80,13 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     size = fit["cab_cutout_size"]
     if size:
         mock = with_cutout_size(mock, size)
+    images = mock.model[None] if fit["cab_images"] == "noiseless" else None
     r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
-                max_steps=fit["max_steps"], sample=fit["sample"],
+                sample=fit["sample"], images=images,
                 sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c,
                 exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
-                n_max=fit["cab_n_max"])
+                n_max=fit["cab_n_max"], cab=fit["cab_deflector"], certify=fit["certify"],
+                solver=solver_options(fit["solver"], max_steps=fit["max_steps"]))
     ok = np.asarray(r.converged)
     if fit["sample"]:
         prefix = "" if fit["sample"] == "laplace" else "nuts_"
@@ -98,7 +103,17 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
             "excluded_pixels": r.excluded_pixels, "n_max": r.model.n_max,
             "cutout_sides": [[cut.ny, cut.nx] for cut in mock.cutouts],
             "init": init_name, "compile_s": r.compile_s, "run_s": r.run_s,
+            "grad_norm": _list(r.grad_norm), "hess_min": _list(r.hess_min),
+            "hess_max": _list(r.hess_max), "certified": _list(r.certified),
+            "deflector": r.model.deflector, "solver": fit["solver"],
+            "images": fit["cab_images"],
+            "magnifications": np.asarray(jax.vmap(r.model.magnifications)(
+                {k: np.asarray(v) for k, v in r.params.items()})).tolist(),
             "time_s": time.perf_counter() - t0}
+
+
+def _list(v):
+    return None if v is None else np.asarray(v).tolist()
 
 
 def _truth_record(mock) -> dict:
@@ -114,6 +129,8 @@ def _truth_record(mock) -> dict:
         "F_obs": np.asarray(t.observed_log_flux_ratios).tolist(),
         "t": float(m.t), "q": float(m.q), "gamma_ext": float(m.gamma_ext),
         "a4": None if mp is None else float(mp.a4),
+        "mu_true": np.asarray(t.point_magnification).tolist(),
+        "lambda_tan_true": np.asarray(t.curved_arc.lambda_tan).tolist(),
         "has_subhalo": t.subhalo is not None,
         "settings": {k: mock.settings.get(k) for k in keys},
     }

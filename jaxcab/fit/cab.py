@@ -26,10 +26,12 @@ from jaxcab.fit._init import _start_lens, cab_init
 from jaxcab.fit._inputs import check_source, fit_inputs, realisation
 from jaxcab.fit.far_side import far_side_mask
 from jaxcab.fit.macro import _np, _sample_kwargs
+from jaxcab.fit.certify import certify as certify_fit
 from jaxcab.fit.optimise import minimise
 from jaxcab.fit.resample import residual_realizations
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
 from jaxcab.fit.sample import sample_posterior
+from jaxcab.fit.setups import CAB_DEFLECTORS
 from jaxcab.fit.uncertainty import DEFAULT_SIGMA_S, cab_laplace, cab_uncertainty
 from jaxcab.observation import Observation
 from jaxcab.stats import geometric_median
@@ -51,6 +53,8 @@ def fit_cab(
     lens_light="auto",
     exclude=None,
     n_max: int | None = None,
+    cab: str = "sie",
+    certify: bool = False,
     **minimise_options: Any,
 ) -> CABResult:
     """CAB fits of ``n_realizations`` noise realisations of the mock's noiseless model
@@ -74,7 +78,11 @@ def fit_cab(
     macromodel of a :class:`FitResult`; :mod:`jaxcab.fit.far_side`). ``excluded_pixels`` of
     the result counts them. ``n_max``: the source's shapelet order, None for the start's (the
     macromodel fit's, else the paper's 5; a higher order is one of the variants of
-    :func:`~jaxcab.fit.checks.robustness.cab_robustness_check`). Other keywords go to
+    :func:`~jaxcab.fit.checks.robustness.cab_robustness_check`). ``cab``: the CAB deflector,
+    ``"sie"`` (SIE + MST, paper Eq. CAB_SIE+MST) or ``"sis"`` (SIS + MST: dtan_lambda_tan =
+    0). ``certify``: certify each realisation's best fit (:func:`~jaxcab.fit.certify.certify`:
+    gradient and Hessian, 2 n gradient calls each); ``converged`` then also needs a
+    positive-definite Hessian. Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise` (``solver=``, or the fields of
     :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``). ``TypeError``
     unless ``mock_or_data`` is a Mock or an Observation; ``ValueError`` for blank or
@@ -110,17 +118,26 @@ def fit_cab(
     setup, params0 = cab_init(mock, init, lens_light)
     if n_max is not None:
         setup = dataclasses.replace(setup, n_max=n_max)
+    if cab != setup.deflector:
+        if cab not in CAB_DEFLECTORS:
+            raise ValueError(f"cab must be one of {CAB_DEFLECTORS}, got {cab!r}")
+        setup, params0 = setup.with_deflector(cab, params0)
     opt = minimise(setup, problem, data, params0, n_starts=n_starts,
                    key=jax.random.PRNGKey(seed), max_steps=max_steps, **minimise_options)
     params = jax.vmap(setup.space.to_constrained)(jnp.asarray(opt.u_best))
     per = np.asarray(jax.vmap(setup.log_flux_ratios)(params))
     ok = opt.converged_best & np.all(np.isfinite(per), axis=1)
+    hess = None
+    if certify:
+        hess = _certificates(data, opt)
+        ok = ok & hess[2]
     est = geometric_median(per[ok]) if np.any(ok) else np.full(6, np.nan)
     result = CABResult(
         model=setup, init=_np(params0), params=_np(params), per_realization=per,
         log_flux_ratios=np.asarray(est), converged=ok, losses=opt.loss, steps=opt.num_steps,
         best=opt.best, loss_start=opt.loss_start, compile_s=opt.compile_s, run_s=opt.run_s,
         whiten=opt.whiten, excluded_pixels=n_excluded, grad_norm=opt.grad_norm_best,
+        **({} if hess is None else dict(zip(("hess_min", "hess_max", "certified"), hess))),
     )
     if not sample:
         return result
@@ -141,6 +158,14 @@ def fit_cab(
         result, covariance=budget.covariance, sigma=budget.sigma, sigma_stat=budget.sigma_stat,
         sigma_sys=budget.sigma_sys, stat_kind=budget.stat_kind, sigma_s=budget.sigma_s,
         c=budget.c, posterior=post, sampled_realization=k)
+
+
+def _certificates(data, opt):
+    """``(hess_min, hess_max, certified)`` (N_s,) of each realisation's best fit."""
+    certs = [certify_fit(opt.objective, realisation(data, k), u, opt.whiten[0], gtol=opt.gtol)
+             for k, u in enumerate(opt.u_best)]
+    return (np.array([c.hess_min for c in certs]), np.array([c.hess_max for c in certs]),
+            np.array([c.certified for c in certs]))
 
 
 def _excluded(mock, init, exclude) -> np.ndarray:

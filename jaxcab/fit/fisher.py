@@ -336,7 +336,8 @@ def cab_scaling_direction(setup: CABModel, params) -> np.ndarray:
     sl = space.slices()
     t = np.zeros(space.size)
     for name in ("lambda_rad", "lambda_tan", "dtan_lambda_tan"):
-        t[sl[name]] = np.asarray(params[name])
+        if name in sl:
+            t[sl[name]] = np.asarray(params[name])
     for name in ("R_sersic", "beta_shapelets"):
         t[sl[name]] = -np.asarray(params[name])
     t[sl["source_center"]] = -(np.asarray(params["source_center"])

@@ -24,7 +24,9 @@ jitter of ``jitter`` sigma (whitened units) to every parameter. The best finite 
 wins (per realisation).
 
 The loss is an :class:`Objective` (set-up, problem, image positions, weak prior), the solver
-a :class:`BFGSOptions` (tolerances, steps, the convergence test, the loop's batch size).
+a :class:`BFGSOptions` (tolerances, steps, the convergence test, the loop's batch size) or a
+:class:`LeastSquaresOptions` (Levenberg-Marquardt, dogleg or Gauss-Newton on the residual
+vector :meth:`Objective.residuals`, same fields).
 
 Convergence: ``optx.minimise(..., throw=False)``; a fit is ``converged`` iff its optimistix
 result is ``RESULTS.successful`` (a run stopped by ``max_steps`` or a failed line search is
@@ -56,7 +58,7 @@ from jaxtyping import Array, Float
 
 from jaxcab._checks import is_int
 from jaxcab.likelihood.imaging import log_likelihood
-from jaxcab.likelihood.positions import ImagePositions
+from jaxcab.likelihood.positions import ImagePositions, image_position_residuals
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
 
 #: parameters spread by the multi-start (the source scales: the Sérsic + shapelets
@@ -89,6 +91,20 @@ class Objective(eqx.Module):
         prior = 0.5 * jnp.sum(((u - self.u_ref) / self.prior_width) ** 2) \
             + self.setup.gauge_penalty(u, self.u_ref)
         return -res.log_likelihood + prior
+
+    def residuals(self, u: Float[Array, " n"], data: CutoutData) -> Float[Array, " m"]:
+        """The loss as a sum of squares, ``loss = 0.5 * sum(residuals²)``: the normalised
+        pixel residuals, the image-position residuals (with ``positions``), the weak prior's
+        ``(u - u_ref) / prior_width`` and the set-up's gauge residuals (what the
+        least-squares solvers of :class:`LeastSquaresOptions` work on)."""
+        params = self.setup.space.to_constrained(u)
+        lens, src, ps = self.setup.build(params)
+        res = log_likelihood(self.problem, data, lens, src, ps)
+        parts = [res.residuals.ravel(), (u - self.u_ref) / self.prior_width,
+                 self.setup.gauge_residuals(u, self.u_ref)]
+        if self.positions is not None:
+            parts.append(image_position_residuals(lens, ps, self.positions))
+        return jnp.concatenate(parts)
 
 
 def loss_function(model, problem: CutoutProblem, *, positions: ImagePositions | None = None,
@@ -157,26 +173,44 @@ class _Batch(eqx.Module):
 TRACE_COUNT: collections.Counter = collections.Counter()
 
 
+#: optimistix solvers by :attr:`BFGSOptions.method` / :attr:`LeastSquaresOptions.method`
+_SOLVERS = {"bfgs": optx.BFGS, "levenberg_marquardt": optx.LevenbergMarquardt,
+            "dogleg": optx.Dogleg, "gauss_newton": optx.GaussNewton}
+#: the solver names :func:`solver_options` takes
+SOLVERS = tuple(_SOLVERS)
+
+
 @eqx.filter_jit
 def _minimise_batch(objective: Objective, u_c, t_mat, z0, d, var, fixed, noise, rtol, atol,
-                    max_steps: int, batch_size: int):
-    """BFGS of every (realisation, start) pair: ``z0`` (n_real * n_starts, n) whitened
-    starts, realisation-major; ``d``, ``var``, ``fixed`` the batched data arrays."""
+                    max_steps: int, batch_size: int, method: str = "bfgs"):
+    """``method`` (BFGS on the loss, or a least-squares solver on the residuals) of every
+    (realisation, start) pair: ``z0`` (n_real * n_starts, n) whitened starts,
+    realisation-major; ``d``, ``var``, ``fixed`` the batched data arrays."""
     TRACE_COUNT[type(objective.setup).__name__] += 1
 
     def fn(z, args):
         d1, v1, f1 = args
         return objective(u_c + t_mat @ z, CutoutData(d1, v1, noise, f1))
 
-    solver = optx.BFGS(rtol=rtol, atol=atol)
+    def fn_residuals(z, args):
+        d1, v1, f1 = args
+        return objective.residuals(u_c + t_mat @ z, CutoutData(d1, v1, noise, f1))
+
+    solver = _SOLVERS[method](rtol=rtol, atol=atol)
 
     def one(z_start, d1, v1, f1):
         args = (d1, v1, f1)
-        sol = optx.minimise(fn, solver, z_start, args, max_steps=max_steps, throw=False)
+        if method == "bfgs":
+            sol = optx.minimise(fn, solver, z_start, args, max_steps=max_steps, throw=False)
+            # the gradient at the last accepted point (the solver's own: no extra evaluation)
+            grad = sol.state.f_info.grad
+        else:
+            sol = optx.least_squares(fn_residuals, solver, z_start, args, max_steps=max_steps,
+                                     throw=False)
+            grad = jax.grad(fn)(sol.value, args)
         loss = fn(sol.value, args)
         ok = (sol.result == optx.RESULTS.successful) & jnp.isfinite(loss)
-        # the gradient at the last accepted point (the solver's own, no extra evaluation)
-        g = jnp.sqrt(jnp.sum(sol.state.f_info.grad ** 2))
+        g = jnp.sqrt(jnp.sum(grad ** 2))
         return _Batch(u_c + t_mat @ sol.value, sol.value, loss, ok, g, sol.stats["num_steps"])
 
     n_real = d.shape[0]
@@ -202,7 +236,7 @@ class BFGSOptions:
     """The solver configuration of :func:`minimise`: ``rtol`` (relative) and ``atol`` (sigma
     units of the whitened coordinates) of optimistix's Cauchy test on the step and the loss
     change; ``max_steps``; ``gtol``: the largest whitened gradient norm of a converged fit;
-    ``restarts``: fresh BFGS runs of a fit that stopped with a larger gradient (module
+    ``restarts``: fresh runs of a fit that stopped with a larger gradient (module
     docstring); ``batch_size``: how many of the ``n_real x n_starts`` fits advance together
     (vmapped) in the compiled loop over them (``jax.lax.map``), 0 all at once, None
     :func:`default_batch_size` (1 on CPU, 0 on an accelerator)."""
@@ -213,6 +247,9 @@ class BFGSOptions:
     gtol: float = DEFAULT_GTOL
     restarts: int = 1
     batch_size: int | None = None
+
+    #: the optimistix solver (:data:`_SOLVERS`)
+    method = "bfgs"
 
     def __post_init__(self):
         if not is_int(self.max_steps) or self.max_steps < 1:
@@ -234,6 +271,26 @@ class BFGSOptions:
 
 
 @dataclasses.dataclass(frozen=True)
+class LeastSquaresOptions(BFGSOptions):
+    """A Gauss-Newton-type solver on :meth:`Objective.residuals` instead of BFGS on the loss
+    (the imaging chi² with solved amplitudes is a separable nonlinear least-squares problem):
+    ``method`` ``"levenberg_marquardt"`` (default), ``"dogleg"`` or ``"gauss_newton"``
+    (optimistix), in the same whitened coordinates; the other fields as
+    :class:`BFGSOptions` (``rtol``, ``atol``: optimistix's Cauchy test). Each step costs one
+    Jacobian (``n`` forward-mode passes) of the residual vector."""
+
+    atol: float = 1e-8
+    max_steps: int = 200
+    method: str = "levenberg_marquardt"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.method not in _SOLVERS or self.method == "bfgs":
+            raise ValueError(f"LeastSquaresOptions.method must be one of "
+                             f"{[m for m in _SOLVERS if m != 'bfgs']}, got {self.method!r}")
+
+
+@dataclasses.dataclass(frozen=True)
 class Optimisation:
     """Raw result of :func:`minimise`: ``u`` (n_real, n_starts, n) unconstrained optima,
     ``loss``, ``converged``, ``num_steps`` (summed over restarts), ``grad_norm`` (the
@@ -241,7 +298,8 @@ class Optimisation:
     best start, ``u_starts`` (n_starts, n), ``loss_start`` (loss of the guess on the first
     data set), ``compile_s``, ``run_s`` (wall seconds; compile includes the Hessian's),
     ``whiten`` the preconditioner ``(T, T_inv)`` used (pass it back to repeat a fit),
-    ``n_restarted`` how many fits were restarted."""
+    ``n_restarted`` how many fits were restarted, ``objective`` the loss minimised and
+    ``gtol`` the solver's (for :func:`~jaxcab.fit.certify.certify`)."""
 
     u: np.ndarray
     loss: np.ndarray
@@ -255,6 +313,8 @@ class Optimisation:
     whiten: tuple[np.ndarray, np.ndarray]
     grad_norm: np.ndarray | None = None
     n_restarted: int = 0
+    objective: Objective | None = None
+    gtol: float = DEFAULT_GTOL
 
     @property
     def u_best(self) -> np.ndarray:
@@ -271,6 +331,15 @@ class Optimisation:
     @property
     def grad_norm_best(self) -> np.ndarray:
         return self.grad_norm[np.arange(self.grad_norm.shape[0]), self.best]
+
+
+def solver_options(method: str = "bfgs", **fields) -> BFGSOptions:
+    """The options object of a solver name (:data:`SOLVERS`) with ``fields``."""
+    if method == "bfgs":
+        return BFGSOptions(**fields)
+    if method not in _SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {method!r}")
+    return LeastSquaresOptions(method=method, **fields)
 
 
 def make_starts(space, u_guess, t_mat, n_starts: int, key, *, jitter: float = 1.0,
@@ -312,8 +381,9 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     validated) on every realisation of ``data`` (batched or not) and every start, in one
     compiled call; returns an :class:`Optimisation`.
 
-    ``solver``: a :class:`BFGSOptions`, or its fields as keywords (``rtol``, ``atol``,
-    ``max_steps``, ``gtol``, ``restarts``, ``batch_size``). ``whiten``: ``(T, T_inv)`` to
+    ``solver``: a :class:`BFGSOptions` or :class:`LeastSquaresOptions`, or the fields of
+    :class:`BFGSOptions` as keywords (``rtol``, ``atol``, ``max_steps``, ``gtol``,
+    ``restarts``, ``batch_size``). ``whiten``: ``(T, T_inv)`` to
     reuse (e.g. the same preconditioner for separate fits); default from the Hessian at the
     guess on the first data set. ``u_starts``: explicit unconstrained starts
     ``(n_starts, n)`` (e.g. :func:`jaxcab.fit.global_search.spread_starts`) instead of
@@ -358,7 +428,8 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     z0 = np.tile((u_starts - np.asarray(u_c)[None]) @ t_inv.T, (n_real, 1))
     # rtol, atol as arrays: traced, so changing them does not recompile
     rest = (d, var, fixed, data.noise, jnp.asarray(solver.rtol, jnp.float64),
-            jnp.asarray(solver.atol, jnp.float64), int(solver.max_steps), batch_size)
+            jnp.asarray(solver.atol, jnp.float64), int(solver.max_steps), batch_size,
+            solver.method)
     head = (objective, u_c, jnp.asarray(t_mat))
     t0 = time.perf_counter()
     compiled = _minimise_batch.lower(*head, jnp.asarray(z0), *rest).compile()
@@ -386,4 +457,4 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     converged = success & (grad_norm <= solver.gtol)
     best = np.argmin(np.where(np.isfinite(loss), loss, np.inf), axis=1)
     return Optimisation(u, loss, converged, steps, best, u_starts, loss0, t_compile, t_run,
-                        (t_mat, t_inv), grad_norm, n_restarted)
+                        (t_mat, t_inv), grad_norm, n_restarted, objective, solver.gtol)

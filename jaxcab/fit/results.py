@@ -83,7 +83,9 @@ class CABResult:
     ``sigma_sys`` (6, 6) Sigma_sys of ``(sigma_s, c)``, ``covariance`` (6, 6) their sum,
     ``sigma`` (6,) sqrt of its diagonal; otherwise None. ``excluded_pixels``: cutout pixels
     left out of the likelihood (``fit_cab(exclude=...)``). ``grad_norm`` (N_s,): the whitened
-    gradient norm at the end of each realisation's best start.
+    gradient norm at the end of each realisation's best start. With ``fit_cab(certify=True)``:
+    ``hess_min``, ``hess_max`` (N_s,) extreme eigenvalues of the whitened Hessian there and
+    ``certified`` (N_s,) (:mod:`~jaxcab.fit.certify`); otherwise None.
     """
 
     model: CABModel
@@ -110,6 +112,9 @@ class CABResult:
     sampled_realization: int | None = None
     excluded_pixels: int = 0
     grad_norm: np.ndarray | None = None
+    hess_min: np.ndarray | None = None
+    hess_max: np.ndarray | None = None
+    certified: np.ndarray | None = None
 
     @property
     def converged_all(self) -> bool:

@@ -6,7 +6,8 @@
 - :class:`CABModel`: one :class:`~jaxcab.mass.curved_arc.CurvedArcSIE` per cutout (image k
   belongs to cutout k), theta0 anchored at the fitted quasar image positions (the point-source
   positions), per-cutout stretches, curvature, direction and dtan_lambda_tan; one shared
-  source as above.
+  source as above. ``deflector="sis"``: :class:`~jaxcab.mass.curved_arc.CurvedArcSIS`
+  (dtan_lambda_tan = 0, not a parameter).
 
 CAB shift alpha0 (a choice): alpha0_k = theta_k - beta_q with a *fixed* quasar
 source position beta_q (``CABModel.quasar_source``). Then every quasar image maps exactly to
@@ -67,7 +68,7 @@ from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
 from jaxcab.likelihood.lens_light import SourceAndLensLight
 from jaxcab.likelihood.problem import PerCutout
-from jaxcab.mass.curved_arc import CurvedArcSIE
+from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
@@ -224,9 +225,14 @@ class AbstractSetup(eqx.Module):
         """``[F01, F02, F03, F12, F13, F23]`` = ln|mu_i| - ln|mu_j| (one parameter point)."""
         return log_flux_ratios(self.magnifications(params))
 
+    def gauge_residuals(self, u, u_ref) -> Float[Array, " k"]:
+        """Residuals pinning exactly flat directions of the loss (none unless the set-up has
+        one): the penalty is half their sum of squares."""
+        return jnp.zeros((0,))
+
     def gauge_penalty(self, u, u_ref):
-        """A penalty on exactly flat directions of the loss, 0 unless the set-up has one."""
-        return jnp.zeros(())
+        """``0.5 * sum(gauge_residuals²)``: the loss term on the set-up's flat directions."""
+        return 0.5 * jnp.sum(self.gauge_residuals(u, u_ref) ** 2)
 
     def build(self, params: Params):
         """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`
@@ -315,6 +321,10 @@ def macro_params(lens_params, source: Params, x_images, y_images, *, multipoles:
 #: :meth:`CABModel.gauge_penalty`
 CAB_GAUGE_WIDTH = 1e-3
 
+#: the CAB deflectors of :class:`CABModel`: ``"sie"`` (SIE + MST, free dtan_lambda_tan; paper
+#: Eq. CAB_SIE+MST) and ``"sis"`` (SIS + MST, dtan_lambda_tan = 0; Eq. CAB_SIS+MST)
+CAB_DEFLECTORS = ("sie", "sis")
+
 
 def _signs_of(values) -> np.ndarray:
     v = np.asarray(values, dtype=float)
@@ -346,8 +356,12 @@ class CABModel(AbstractSetup):
                                                   converter=_as_float_array)
     n_max: int = eqx.field(static=True, default=5)
     n_lens_light: int = eqx.field(static=True, default=0)
+    deflector: str = eqx.field(static=True, default="sie")
 
     def __check_init__(self):
+        if self.deflector not in CAB_DEFLECTORS:
+            raise ValueError(f"CABModel.deflector must be one of {CAB_DEFLECTORS}, got "
+                             f"{self.deflector!r}")
         _check_n_lens_light("CABModel", self.n_lens_light)
         check_n_max("CABModel", self.n_max)
         if self.quasar_source.shape != (2,):
@@ -364,11 +378,22 @@ class CABModel(AbstractSetup):
 
     @classmethod
     def from_signs(cls, lambda_rad, lambda_tan, s_tan, quasar_source=(0.0, 0.0), n_max=5,
-                   n_lens_light=0):
+                   n_lens_light=0, deflector="sie"):
         """Model whose signs are those of the given (initial) values."""
         qs = np.asarray(quasar_source, dtype=float)
         return cls(_signs_of(lambda_rad), _signs_of(lambda_tan), _signs_of(s_tan), qs,
-                   n_max, n_lens_light)
+                   n_max, n_lens_light, deflector)
+
+    def with_deflector(self, deflector: str, params: Params) -> tuple[CABModel, Params]:
+        """This set-up with another CAB deflector (:data:`CAB_DEFLECTORS`) and ``params``
+        adapted: ``"sis"`` drops ``dtan_lambda_tan``, ``"sie"`` adds it as 0 if absent."""
+        model = dataclasses.replace(self, deflector=deflector)
+        params = dict(params)
+        if deflector == "sis":
+            params.pop("dtan_lambda_tan", None)
+        else:
+            params.setdefault("dtan_lambda_tan", jnp.zeros(self.n_images))
+        return model, params
 
     @property
     def n_images(self) -> int:
@@ -380,15 +405,19 @@ class CABModel(AbstractSetup):
         tr, shapes = _source_transforms(n)
         tr.update(lambda_rad=SignedLog(self.sign_lambda_rad),
                   lambda_tan=SignedLog(self.sign_lambda_tan), s_tan=SignedLog(self.sign_s_tan),
-                  phi_tan=Identity(), dtan_lambda_tan=Identity())
-        for name in ("lambda_rad", "lambda_tan", "s_tan", "phi_tan", "dtan_lambda_tan"):
+                  phi_tan=Identity())
+        arc = ("lambda_rad", "lambda_tan", "s_tan", "phi_tan")
+        if self.deflector == "sie":
+            tr["dtan_lambda_tan"] = Identity()
+            arc = (*arc, "dtan_lambda_tan")
+        for name in arc:
             shapes[name] = (n,)
         ll_tr, ll_shapes = _lens_light_transforms(self.n_lens_light)
         tr.update(ll_tr)
         shapes.update(ll_shapes)
         return ParameterSpace.create(tr, shapes)
 
-    def gauge_penalty(self, u, u_ref):
+    def gauge_residuals(self, u, u_ref):
         """The CAB likelihood and flux ratios are exactly flat along the source-plane scaling
         (all lambda x s, the source / s about ``quasar_source``;
         :func:`~jaxcab.fit.fisher.cab_scaling_direction`): this term pins the mean
@@ -396,16 +425,16 @@ class CABModel(AbstractSetup):
         sampler do not drift along it (unbounded, it let BFGS scale the lambdas by 0.03 and
         the source by 35 on high-SNR mocks); it does not change the flux ratios."""
         sl = self.space.slices()["lambda_rad"]
-        return 0.5 * ((jnp.mean(u[sl]) - jnp.mean(u_ref[sl])) / CAB_GAUGE_WIDTH) ** 2
+        return ((jnp.mean(u[sl]) - jnp.mean(u_ref[sl])) / CAB_GAUGE_WIDTH)[None]
 
     def lens(self, params: Params) -> PerCutout:
         x0, y0 = params["ps_x"], params["ps_y"]
-        cab = CurvedArcSIE(
-            x0, y0, params["lambda_rad"], params["lambda_tan"], params["s_tan"],
-            params["phi_tan"], params["dtan_lambda_tan"],
-            x0 - self.quasar_source[0], y0 - self.quasar_source[1],
-        )
-        return PerCutout(cab)
+        arc = (x0, y0, params["lambda_rad"], params["lambda_tan"], params["s_tan"],
+               params["phi_tan"])
+        shift = (x0 - self.quasar_source[0], y0 - self.quasar_source[1])
+        if self.deflector == "sis":
+            return PerCutout(CurvedArcSIS(*arc, *shift))
+        return PerCutout(CurvedArcSIE(*arc, params["dtan_lambda_tan"], *shift))
 
     def magnifications(self, params: Params) -> Float[Array, " n_images"]:
         """|mu_k| = |lambda_rad lambda_tan| of each cutout's model at theta0 (paper Eq.

@@ -73,7 +73,9 @@ class LikelihoodResult(eqx.Module):
       matrix (see :mod:`~jaxcab.likelihood.linear`);
     - ``degenerate``: ``(n_lin,)`` columns dropped from the solve (amplitude 0);
     - ``ill_conditioned``: ``condition_number > cond_max`` or any degenerate column;
-    - ``n_pixels``: number of likelihood pixels (an integer array: the problem's mask sum).
+    - ``n_pixels``: number of likelihood pixels (an integer array: the problem's mask sum);
+    - ``residuals``: ``(model - data) / sqrt(var)`` on the likelihood pixels, 0 elsewhere
+      ``(n_cut, H, W)``: ``chi2 = sum(residuals²)`` (the least-squares solvers' vector).
     """
 
     log_likelihood: Float[Array, "*n"]
@@ -88,6 +90,7 @@ class LikelihoodResult(eqx.Module):
     degenerate: Bool[Array, "*n n_lin"]
     ill_conditioned: Bool[Array, "*n"]
     n_pixels: Int[Array, ""]
+    residuals: Float[Array, "*n n_cut H W"]
 
 
 #: half-width (pixels) of lenstronomy's amplitude box (``kernel_util.estimate_amp``: 5 x 5)
@@ -152,11 +155,12 @@ def _solve_one(columns, mask, noise, shape, d, var_solve, var_fixed, opts, margi
     var = variance(model, noise) if var_fixed is None else var_fixed
     if extra is not None:
         var = var + extra
-    chi2 = jnp.sum(jnp.where(mask.reshape(shape), (model - d) ** 2 / var, 0.0))
+    resid = jnp.where(mask.reshape(shape), (model - d) / jnp.sqrt(var), 0.0)
+    chi2 = jnp.sum(resid**2)
     logl = -0.5 * chi2
     if marginalize:
         logl = logl - 0.5 * sol.log_det_M
-    return logl, chi2, sol, model
+    return logl, chi2, sol, model, resid
 
 
 @eqx.filter_jit
@@ -204,9 +208,10 @@ def log_likelihood(
                           opts, marginalize, extra)
 
     if data.batched:
-        logl, chi2, sol, model = jax.vmap(one)(data.data, data.solve_variance, data.fixed_variance)
+        logl, chi2, sol, model, resid = jax.vmap(one)(data.data, data.solve_variance,
+                                                      data.fixed_variance)
     else:
-        logl, chi2, sol, model = one(data.data, data.solve_variance, data.fixed_variance)
+        logl, chi2, sol, model, resid = one(data.data, data.solve_variance, data.fixed_variance)
 
     if positions is not None:
         if point_sources is None:
@@ -229,4 +234,5 @@ def log_likelihood(
         sol.degenerate,
         ill,
         jnp.sum(problem.mask),
+        resid,
     )

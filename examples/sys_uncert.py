@@ -1,0 +1,84 @@
+"""Table sys_uncert (paper Appendix C-D) with jaxcab's own calibration: every row is a
+:func:`jaxcab.campaign.calibrate.calibrate_systematics` run (high-SNR Sérsic-host mocks, one
+CAB fit each from the true CAB quantities, certified), side by side with the paper.
+
+    python examples/sys_uncert.py [--rows all|NAME,...] [--scale 1.0] [--workers 1]
+        [--store campaigns/sys_uncert] [--out examples/results/sys_uncert]
+
+Resumable: each row is a campaign folder under ``--store``; rerunning only fits the mocks
+that are missing. ``--scale`` multiplies every row's number of mocks (e.g. 0.2 for a quick
+look). Writes ``table.csv``, ``table.md`` and one S-against-|mu| figure per row, from the
+mocks finished so far (a row's ``n_used`` says how many).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+#: (name, calibrate_systematics keywords, number of mocks): the paper's rows, then rows that
+#: separate the SNR dependence (noiseless images at the SNR of the paper's 27-mock suite)
+ROWS = [
+    ("c2.0-baseline", dict(case="baseline"), 100),
+    ("c2.0-baseline-noiseless-pmin700", dict(case="baseline", p_min=700.0,
+                                             images="noiseless"), 60),
+    ("c2.5-multipoles", dict(case="multipoles_physical", cutout_size=50), 30),
+    ("c2.5-multipoles-sis", dict(case="multipoles_physical", cutout_size=50, cab="sis"), 30),
+    ("c2.0-multipoles", dict(case="multipoles_physical"), 30),
+    ("c2.0-subhalo", dict(case="subhalo"), 30),
+    ("c2.5-multipoles-psf120", dict(case="multipoles_physical", cutout_size=50,
+                                    psf_sigma=0.12), 30),
+    ("c2.5-multipoles-pix25", dict(case="multipoles_physical", cutout_size=100,
+                                   pixel_scale=0.025), 10),
+]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", default="all")
+    ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--store", default="campaigns/sys_uncert")
+    ap.add_argument("--out", default="examples/results/sys_uncert")
+    ap.add_argument("--table-only", action="store_true",
+                    help="only write the table from the finished mocks (no fitting)")
+    args = ap.parse_args()
+    from jaxcab.campaign.calibrate import calibrate_systematics
+
+    names = [r[0] for r in ROWS] if args.rows == "all" else args.rows.split(",")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = []
+    for name, kw, n in ROWS:
+        if name not in names:
+            continue
+        n = max(1, round(n * args.scale))
+        store = Path(args.store) / name
+        if args.table_only and not store.exists():
+            continue
+        print(f"== {name}: {n} mocks", flush=True)
+        cal = calibrate_systematics(n_mocks=n, out=store, n_workers=args.workers,
+                                    progress=not args.table_only, **kw)
+        row = {"row": name, **cal.summary()}
+        row["not_used"] = ";".join(row["not_used"])
+        table.append(row)
+        cal.plot_vs_magnification(out / f"S_vs_mu_{name}.png")
+        _write(out, table)
+
+
+def _write(out: Path, table: list[dict]) -> None:
+    keys = ["row", "case", "cutout_size", "pixel_scale", "psf_sigma", "deflector", "p_min",
+            "images", "n_mocks", "n_used", "n_certified", "median_snr_arc", "sigma_s",
+            "sigma_s_err", "sigma_mad", "pcc", "pcc_12", "paper_sigma_s", "paper_pcc",
+            "not_used"]
+    with open(out / "table.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(table)
+    (out / "table.json").write_text(json.dumps(table, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+"""Certificates of an optimum: is the point a fit stopped at a local minimum of its loss?
+
+For the loss of an :class:`~jaxcab.fit.optimise.Objective` at ``u`` (unconstrained), in the
+whitened coordinates ``z`` of the fit (``u = u_c + T z``; one unit ~ one sigma at the start):
+the loss, the gradient norm ``|T^T g|`` and the extreme eigenvalues of the whitened Hessian
+``T^T H T`` (central differences of the compiled gradient, 2 n gradient calls). A point is
+*certified* when its loss is finite, its gradient norm is at most ``gtol`` and its Hessian is
+positive definite (smallest eigenvalue > 0: with the weak prior and the set-up's gauge term
+no direction of a fit's loss is exactly flat, so a non-positive eigenvalue is a saddle or a
+ridge). Several starts reaching the same loss are the third leg (``Optimisation.loss``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcab.fit.optimise import DEFAULT_GTOL, Objective, fd_hessian_of, value_and_grad
+from jaxcab.likelihood.problem import CutoutData
+
+
+@dataclasses.dataclass(frozen=True)
+class Certificate:
+    """The state of a fit at its end (module docstring): ``loss``; ``grad_norm`` (whitened);
+    ``hess_min``, ``hess_max`` (extreme eigenvalues of the whitened Hessian; ~1 where the
+    start's curvature still holds, << 1 for soft directions); ``gtol`` used; ``certified``."""
+
+    loss: float
+    grad_norm: float
+    hess_min: float
+    hess_max: float
+    gtol: float
+
+    @property
+    def positive_definite(self) -> bool:
+        return bool(self.hess_min > 0.0)
+
+    @property
+    def certified(self) -> bool:
+        return bool(np.isfinite(self.loss) and self.grad_norm <= self.gtol
+                    and self.positive_definite)
+
+
+def certify(objective: Objective, data: CutoutData, u, t_mat=None, *, gtol: float = DEFAULT_GTOL,
+            step: float = 1e-4) -> Certificate:
+    """The :class:`Certificate` of ``objective`` at ``u`` (n,) on one (non-batched) data set;
+    ``t_mat`` (n, n): the fit's whitening (``Optimisation.whiten[0]``), default identity.
+    Differences of ``step`` in the whitened coordinates."""
+    u = jnp.asarray(u, jnp.float64)
+    n = u.size
+    t = jnp.eye(n) if t_mat is None else jnp.asarray(t_mat, jnp.float64)
+    if t.shape != (n, n):
+        raise ValueError(f"t_mat must have shape {(n, n)}, got {t.shape}")
+    if data.batched:
+        raise ValueError("certify takes one data set, not a batch (see fit._inputs.realisation)")
+    loss, grad = value_and_grad(objective, u, data)
+
+    def grad_z(z):
+        return t.T @ value_and_grad(objective, u + t @ z, data)[1]
+
+    hess = fd_hessian_of(grad_z, np.zeros(n), step)
+    if not np.all(np.isfinite(hess)):
+        return Certificate(float(loss), float(jnp.linalg.norm(t.T @ grad)), np.nan, np.nan, gtol)
+    w = np.linalg.eigvalsh(hess)
+    return Certificate(float(loss), float(jnp.linalg.norm(t.T @ grad)), float(w[0]),
+                       float(w[-1]), float(gtol))

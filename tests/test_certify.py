@@ -1,0 +1,100 @@
+"""Certified optima, the least-squares solvers and the SIS + MST CAB variant (issue 17)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcab  # noqa: F401  (float64)
+from jaxcab.fit import fit_cab
+from jaxcab.fit._init import cab_init
+from jaxcab.fit._inputs import fit_inputs
+from jaxcab.fit.certify import Certificate, certify
+from jaxcab.fit.optimise import LeastSquaresOptions, loss_function, solver_options
+from jaxcab.mocks import make_mock
+
+
+@pytest.fixture(scope="module")
+def mock():
+    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
+                     supersampling=1, source="sersic", source_size_scale=0.3)
+
+
+@pytest.fixture(scope="module")
+def objective(mock):
+    inp = fit_inputs(mock)
+    setup, p0 = cab_init(mock, "truth")
+    u0 = setup.space.to_unconstrained(p0)
+    return loss_function(setup, inp.problem, u_ref=u0), inp.data, u0
+
+
+def test_residuals_are_the_loss_as_a_sum_of_squares(objective):
+    obj, data, u0 = objective
+    u = u0 + 0.01 * jnp.sin(jnp.arange(u0.size))
+    r = obj.residuals(u, data)
+    np.testing.assert_allclose(0.5 * float(jnp.sum(r**2)), float(obj(u, data)), rtol=1e-12)
+    # their Jacobian is the gradient's: J^T r = grad
+    g = jax.grad(obj)(u, data)
+    jtr = jax.jacfwd(obj.residuals)(u, data).T @ r
+    np.testing.assert_allclose(jtr, g, rtol=1e-8, atol=1e-8 * float(jnp.max(jnp.abs(g))))
+
+
+def test_certificate_tells_a_minimum_from_a_saddle_and_a_slope():
+    cert = Certificate(1.0, 0.01, 0.5, 2.0, 0.1)
+    assert cert.positive_definite and cert.certified
+    assert not Certificate(1.0, 0.01, -1e-3, 2.0, 0.1).certified  # saddle
+    assert not Certificate(1.0, 0.5, 0.5, 2.0, 0.1).certified  # on a slope
+    assert not Certificate(np.nan, 0.01, 0.5, 2.0, 0.1).certified
+
+
+def test_certify_at_the_start_and_at_the_optimum(mock, objective):
+    obj, data, u0 = objective
+    start = certify(obj, data, u0)
+    assert start.grad_norm > 1.0 and not start.certified  # the true CAB is not the optimum
+    r = fit_cab(mock, images=mock.data[None], max_steps=400, certify=True)
+    assert r.certified.shape == (1,) and r.hess_min.shape == (1,)
+    assert bool(r.certified[0]) == (r.hess_min[0] > 0 and r.grad_norm[0] <= 0.1)
+    assert r.certified[0] and r.converged[0]
+    assert r.hess_min[0] <= r.hess_max[0]
+    with pytest.raises(ValueError, match="t_mat must have shape"):
+        certify(obj, data, u0, np.eye(3))
+
+
+@pytest.mark.slow
+def test_least_squares_solver_stays_at_the_bfgs_optimum_and_certifies_it(mock):
+    """LM from BFGS's optimum stays there (the same loss, flux ratios); from the truth the two
+    solvers may end in different local optima of this multimodal loss (on this mock: 508.34
+    BFGS, 510.63 LM, both with |grad| ~ 1e-6), which is why certificates and starts matter."""
+    img = mock.data[None]
+    bfgs = fit_cab(mock, images=img, max_steps=400)
+    start = (bfgs.model, {k: v[0] for k, v in bfgs.params.items()})
+    lm = fit_cab(mock, images=img, init=start, certify=True,
+                 solver=LeastSquaresOptions(max_steps=50))
+    assert lm.converged[0] and lm.certified[0] and bfgs.converged[0]
+    assert abs(lm.losses.min() - bfgs.losses.min()) < 1e-6 * abs(bfgs.losses.min())
+    np.testing.assert_allclose(lm.log_flux_ratios, bfgs.log_flux_ratios, atol=1e-4)
+
+
+def test_solver_options_by_name():
+    assert solver_options("bfgs", max_steps=3).max_steps == 3
+    assert solver_options("dogleg").method == "dogleg"
+    with pytest.raises(ValueError, match="solver must be one of"):
+        solver_options("adam")
+    with pytest.raises(ValueError, match="LeastSquaresOptions.method"):
+        LeastSquaresOptions(method="bfgs")
+
+
+def test_sis_variant_has_no_dtan_and_equals_sie_at_dtan_zero(mock):
+    setup, p0 = cab_init(mock, "truth")
+    sis, p_sis = setup.with_deflector("sis", p0)
+    assert "dtan_lambda_tan" not in sis.space.slices()
+    assert sis.space.size == setup.space.size - setup.n_images
+    p_zero = {**p0, "dtan_lambda_tan": jnp.zeros(setup.n_images)}
+    x, y = jnp.asarray(mock.truth.x_images) + 0.1, jnp.asarray(mock.truth.y_images) - 0.05
+    a_sie = setup.lens(p_zero).lens.deflection(x, y)
+    a_sis = sis.lens(p_sis).lens.deflection(x, y)
+    np.testing.assert_allclose(np.asarray(a_sis), np.asarray(a_sie), atol=1e-13)
+    r = fit_cab(mock, images=mock.data[None], max_steps=200, cab="sis")
+    assert r.model.deflector == "sis" and "dtan_lambda_tan" not in r.params
+    with pytest.raises(ValueError, match="cab must be one of"):
+        fit_cab(mock, images=mock.data[None], cab="nfw")
