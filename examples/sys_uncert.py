@@ -20,17 +20,31 @@ from pathlib import Path
 
 #: (name, calibrate_systematics keywords, number of mocks): the paper's rows, then rows that
 #: separate the SNR dependence (noiseless images at the SNR of the paper's 27-mock suite)
+#: The rows committed were run before the least-squares polish existed (polish="none"); the
+#: polish is measured separately on the row's uncertified fits (examples/sys_uncert_polish.py).
+NO_POLISH = dict(polish="none")
+NOISELESS = dict(polish="none", p_min=700.0, images="noiseless")
 ROWS = [
-    ("c2.0-baseline", dict(case="baseline"), 100),
-    ("c2.0-baseline-noiseless-pmin700", dict(case="baseline", p_min=700.0,
-                                             images="noiseless"), 60),
-    ("c2.5-multipoles", dict(case="multipoles_physical", cutout_size=50), 30),
-    ("c2.5-multipoles-sis", dict(case="multipoles_physical", cutout_size=50, cab="sis"), 30),
-    ("c2.0-multipoles", dict(case="multipoles_physical"), 30),
-    ("c2.0-subhalo", dict(case="subhalo"), 30),
-    ("c2.5-multipoles-psf120", dict(case="multipoles_physical", cutout_size=50,
+    ("c2.0-baseline", dict(**NO_POLISH, case="baseline"), 100),
+    # the bias alone at the SNR of the paper's 27-mock suite: noiseless images, P_min = 700
+    ("c2.0-baseline-noiseless-pmin700", dict(**NOISELESS, case="baseline"), 60),
+    ("c2.5-multipoles-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical",
+                                               cutout_size=50), 30),
+    ("c2.5-multipoles-sis-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical",
+                                                   cutout_size=50, cab="sis"), 30),
+    ("c2.0-multipoles-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical"), 30),
+    ("c2.0-subhalo-noiseless-pmin700", dict(**NOISELESS, case="subhalo"), 30),
+    ("c1.5-baseline-noiseless-pmin700", dict(**NOISELESS, case="baseline", cutout_size=30),
+     30),
+    # the paper's rows at its P_min = 5e5 (SNR_arc ~ 2.5e4 here)
+    ("c2.5-multipoles", dict(**NO_POLISH, case="multipoles_physical", cutout_size=50), 30),
+    ("c2.5-multipoles-sis", dict(**NO_POLISH, case="multipoles_physical", cutout_size=50,
+                                 cab="sis"), 30),
+    ("c2.0-multipoles", dict(**NO_POLISH, case="multipoles_physical"), 30),
+    ("c2.0-subhalo", dict(**NO_POLISH, case="subhalo"), 30),
+    ("c2.5-multipoles-psf120", dict(**NO_POLISH, case="multipoles_physical", cutout_size=50,
                                     psf_sigma=0.12), 30),
-    ("c2.5-multipoles-pix25", dict(case="multipoles_physical", cutout_size=100,
+    ("c2.5-multipoles-pix25", dict(**NO_POLISH, case="multipoles_physical", cutout_size=100,
                                    pixel_scale=0.025), 10),
 ]
 

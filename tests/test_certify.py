@@ -42,7 +42,8 @@ def test_residuals_are_the_loss_as_a_sum_of_squares(objective):
 def test_certificate_tells_a_minimum_from_a_saddle_and_a_slope():
     cert = Certificate(1.0, 0.01, 0.5, 2.0, 0.1)
     assert cert.positive_definite and cert.certified
-    assert not Certificate(1.0, 0.01, -1e-3, 2.0, 0.1).certified  # saddle
+    assert not Certificate(1.0, 0.01, -2e-3, 2.0, 0.1).certified  # saddle
+    assert Certificate(1.0, 0.01, -1e-5, 2.0, 0.1).certified  # a soft direction, FD noise
     assert not Certificate(1.0, 0.5, 0.5, 2.0, 0.1).certified  # on a slope
     assert not Certificate(np.nan, 0.01, 0.5, 2.0, 0.1).certified
 
@@ -98,3 +99,20 @@ def test_sis_variant_has_no_dtan_and_equals_sie_at_dtan_zero(mock):
     assert r.model.deflector == "sis" and "dtan_lambda_tan" not in r.params
     with pytest.raises(ValueError, match="cab must be one of"):
         fit_cab(mock, images=mock.data[None], cab="nfw")
+
+
+@pytest.mark.slow
+def test_polish_finishes_what_bfgs_left_on_a_slope(mock):
+    """1 BFGS step stops far from the optimum (not converged); the LM polish from there
+    reaches a small gradient; a polish is a LeastSquaresOptions or nothing."""
+    from jaxcab.fit.optimise import BFGSOptions
+
+    img = mock.data[None]
+    short = fit_cab(mock, images=img, solver=BFGSOptions(max_steps=1, restarts=0))
+    polished = fit_cab(mock, images=img, solver=BFGSOptions(
+        max_steps=1, restarts=0, polish=LeastSquaresOptions(max_steps=100)))
+    assert not short.converged[0] and short.grad_norm[0] > 0.1
+    assert polished.converged[0] and polished.grad_norm[0] <= 0.1
+    assert polished.losses.min() < short.losses.min()
+    with pytest.raises(TypeError, match="polish must be None or a LeastSquaresOptions"):
+        BFGSOptions(polish="levenberg_marquardt")

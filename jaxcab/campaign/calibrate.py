@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcab.fit.certify import Certificate
 from jaxcab.stats import systematic_covariance
 
 #: Table sys_uncert: (cutout ", PSF sigma mas, pixel mas, case, deflector) -> (sigma_s, PCC)
@@ -179,12 +180,20 @@ def calibration_from_results(results: list[dict], settings: dict | None = None) 
     nan6 = [np.nan] * 6
 
     def s_of(r):
-        fp = [np.nan if v is None else float(v) for v in r["fits"]["cab"]["F_pred"]]
-        return np.asarray(r["F_true"], float) - np.asarray(fp if fp else nan6)
+        cab = r["fits"]["cab"]
+        fp = np.array([np.nan if v is None else float(v) for v in cab["F_pred"]] or nan6)
+        per = cab.get("per_realization") or []
+        if not np.all(np.isfinite(fp)) and len(per) == 1:
+            # one realisation: its fit is the estimate, judged here by the certificate
+            fp = np.array([np.nan if v is None else float(v) for v in per[0]])
+        return np.asarray(r["F_true"], float) - fp
 
-    def flag(r, key):
-        v = r["fits"]["cab"].get(key)
-        return bool(np.all(v)) if isinstance(v, list) else bool(v)
+    def certified(r):  # the rule of jaxcab.fit.certify, from the recorded numbers
+        cab = r["fits"]["cab"]
+        if cab.get("hess_min") is None:
+            return bool(np.all(cab.get("certified") or False))
+        return all(Certificate(loss, g, h_lo, h_hi).certified for loss, g, h_lo, h_hi in
+                   zip(cab["loss"], cab["grad_norm"], cab["hess_min"], cab["hess_max"]))
 
     if settings is None:
         r0 = rows[0]
@@ -197,8 +206,8 @@ def calibration_from_results(results: list[dict], settings: dict | None = None) 
                     "certify": cab.get("certified") is not None}
     return Calibration(
         errors=np.array([s_of(r) for r in rows]),
-        certified=np.array([flag(r, "certified") for r in rows]),
-        converged=np.array([bool(r["fits"]["cab"]["converged"]) for r in rows]),
+        certified=np.array([certified(r) for r in rows]),
+        converged=np.array([bool(r["fits"]["cab"]["converged"]) for r in rows]),  # as fitted
         mu_true=np.array([r.get("mu_true", [np.nan] * 4) for r in rows], float),
         lambda_tan_true=np.array([r.get("lambda_tan_true", [np.nan] * 4) for r in rows],
                                  float),
@@ -210,7 +219,8 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
                      cutout_size: int = 40, pixel_scale: float = 0.05, psf_sigma: float = 0.08,
                      cab: str = "sie", p_min: float = 5e5, supersampling: int = 1,
                      images: str = "noisy", solver: str = "bfgs", max_steps: int = 1000,
-                     certify: bool = True, name: str = "calibration") -> str:
+                     certify: bool = True, polish: str = "levenberg_marquardt",
+                     name: str = "calibration") -> str:
     """The campaign spec (TOML text) of :func:`calibrate_systematics`'s arguments."""
     n_pix = int(round(200 * 0.05 / pixel_scale))
     label = (f"c{cutout_size * pixel_scale:g}-psf{psf_sigma * 1e3:g}-pix{pixel_scale * 1e3:g}"
@@ -227,6 +237,7 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
         f'cab_deflector = "{cab}"',
         f"certify = {'true' if certify else 'false'}",
         f'solver = "{solver}"',
+        f'polish = "{polish}"',
         f'cab_images = "{images}"',
         "[[group]]",
         f'label = "{label}"',
@@ -250,6 +261,7 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
                           psf_sigma: float = 0.08, cab: str = "sie", p_min: float = 5e5,
                           supersampling: int = 1, images: str = "noisy", solver: str = "bfgs",
                           max_steps: int = 1000, certify: bool = True,
+                          polish: str = "levenberg_marquardt",
                           out: str | Path | None = None, client=None, n_workers: int = 1,
                           progress: bool = True) -> Calibration:
     """Calibrate the CAB's systematic error for a set-up (module docstring): ``n_mocks``
@@ -258,7 +270,8 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     with ``cutout_size`` (pixels), ``pixel_scale`` (arcsec; the frame keeps 10" a side),
     ``psf_sigma`` (arcsec), ``supersampling``; each fitted once by the CAB deflector ``cab``
     (``"sie"`` | ``"sis"``) from the true CAB quantities with ``solver`` and ``max_steps``,
-    certified (``certify``). ``images``: ``"noisy"`` (one noise realisation) or
+    then ``polish`` (a least-squares method, or ``"none"``) where that stopped with a large
+    gradient (:class:`~jaxcab.fit.optimise.BFGSOptions`), certified (``certify``). ``images``: ``"noisy"`` (one noise realisation) or
     ``"noiseless"`` (the mock's model, the data's variance: the bias alone). ``out``: the
     campaign folder (resumed if it exists; default ``calibrations/<label>``); ``client`` a
     Dask client, else ``n_workers`` local processes. Returns a :class:`Calibration`, also
@@ -270,14 +283,15 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     spec = parse_spec(calibration_spec(
         case, n_mocks, seed, cutout_size=cutout_size, pixel_scale=pixel_scale,
         psf_sigma=psf_sigma, cab=cab, p_min=p_min, supersampling=supersampling, images=images,
-        solver=solver, max_steps=max_steps, certify=certify))
+        solver=solver, max_steps=max_steps, certify=certify, polish=polish))
     out = Path("calibrations") / spec.tasks[0].group if out is None else Path(out)
     run_campaign(spec, out, client=client, n_workers=n_workers, progress=progress)
     ids = {t.id for t in spec.tasks}
     results = Store(out).results(ids)
     settings = {"case": case, "cutout_size": cutout_size, "pixel_scale": pixel_scale,
                 "psf_sigma": psf_sigma, "deflector": cab, "p_min": p_min, "images": images,
-                "solver": solver, "certify": certify, "supersampling": supersampling,
+                "solver": solver, "polish": polish, "certify": certify,
+                "supersampling": supersampling,
                 "n_mocks": n_mocks, "seed": seed}
     cal = calibration_from_results(results, settings)
     from jaxcab._atomic import write_text_atomic

@@ -72,6 +72,8 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     cab_deflector="sie",    # "sie" (SIE + MST) | "sis" (SIS + MST, dtan lambda_tan = 0)
     certify=False,          # certify each CAB fit (gradient, Hessian: jaxcab.fit.certify)
     solver="bfgs",          # "bfgs" | "levenberg_marquardt" | "dogleg" (jaxcab.fit.optimise)
+    polish="none",          # "none" | a least-squares method run where the solver stopped
+                            # with a large gradient (BFGSOptions.polish)
     cab_images="noisy",     # "noisy" (noise realisations) | "noiseless" (the mock's model,
                             # the data's variance: the bias alone, for calibrations)
 )
@@ -80,7 +82,7 @@ FIT_DEFAULTS: dict[str, Any] = dict(
 #: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
 _LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size", "cab_deflector", "certify",
-              "solver", "cab_images")
+              "solver", "cab_images", "polish")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -184,6 +186,7 @@ def _check_fit(fit: dict, where: str) -> dict:
         raise ValueError(f"{where}: fit.cab_cutout_size must be 0 (the mock's) or >= 10 "
                          f"pixels, got {out['cab_cutout_size']}")
     for key, allowed in (("cab_deflector", CAB_DEFLECTORS), ("solver", SOLVERS),
+                         ("polish", ("none", *SOLVERS[1:])),
                          ("cab_images", ("noisy", "noiseless"))):
         if out[key] not in allowed:
             raise ValueError(f"{where}: fit.{key} must be one of {allowed}, got {out[key]!r}")

@@ -70,7 +70,7 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     import jax
 
     from jaxcab.fit import fit_cab, with_cutout_size
-    from jaxcab.fit.optimise import solver_options
+    from jaxcab.fit.optimise import LeastSquaresOptions, solver_options
 
     sigma_s = float(fit["sigma_s"])
     c = float(np.sqrt(fit["pcc"])) * sigma_s
@@ -86,7 +86,9 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
                 sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c,
                 exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
                 n_max=fit["cab_n_max"], cab=fit["cab_deflector"], certify=fit["certify"],
-                solver=solver_options(fit["solver"], max_steps=fit["max_steps"]))
+                solver=solver_options(fit["solver"], max_steps=fit["max_steps"],
+                                      polish=None if fit["polish"] == "none"
+                                      else LeastSquaresOptions(method=fit["polish"])))
     ok = np.asarray(r.converged)
     if fit["sample"]:
         prefix = "" if fit["sample"] == "laplace" else "nuts_"
@@ -105,7 +107,7 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
             "init": init_name, "compile_s": r.compile_s, "run_s": r.run_s,
             "grad_norm": _list(r.grad_norm), "hess_min": _list(r.hess_min),
             "hess_max": _list(r.hess_max), "certified": _list(r.certified),
-            "deflector": r.model.deflector, "solver": fit["solver"],
+            "deflector": r.model.deflector, "solver": fit["solver"], "polish": fit["polish"],
             "images": fit["cab_images"],
             "magnifications": np.asarray(jax.vmap(r.model.magnifications)(
                 {k: np.asarray(v) for k, v in r.params.items()})).tolist(),

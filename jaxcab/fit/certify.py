@@ -4,10 +4,13 @@ For the loss of an :class:`~jaxcab.fit.optimise.Objective` at ``u`` (unconstrain
 whitened coordinates ``z`` of the fit (``u = u_c + T z``; one unit ~ one sigma at the start):
 the loss, the gradient norm ``|T^T g|`` and the extreme eigenvalues of the whitened Hessian
 ``T^T H T`` (central differences of the compiled gradient, 2 n gradient calls). A point is
-*certified* when its loss is finite, its gradient norm is at most ``gtol`` and its Hessian is
-positive definite (smallest eigenvalue > 0: with the weak prior and the set-up's gauge term
-no direction of a fit's loss is exactly flat, so a non-positive eigenvalue is a saddle or a
-ridge). Several starts reaching the same loss are the third leg (``Optimisation.loss``).
+*certified* when its loss is finite, its gradient norm is at most ``gtol`` and its Hessian has
+no eigenvalue below ``-hess_tol`` (default :data:`HESS_TOL` = 1e-3 in whitened units: the
+loss falls by less than 5e-4 per sigma² along any direction; the central differences of the
+gradient are good to ~1e-5 there, and the weak prior lifts directions that are flat in the
+likelihood only to ~1e-2 / w for a direction of start curvature w, so tiny negative values
+are soft directions, not saddles). Several starts reaching the same loss are the third leg
+(``Optimisation.loss``).
 """
 
 from __future__ import annotations
@@ -20,22 +23,28 @@ import numpy as np
 from jaxcab.fit.optimise import DEFAULT_GTOL, Objective, fd_hessian_of, value_and_grad
 from jaxcab.likelihood.problem import CutoutData
 
+#: the most negative whitened Hessian eigenvalue of a certified optimum (module docstring)
+HESS_TOL = 1e-3
+
 
 @dataclasses.dataclass(frozen=True)
 class Certificate:
     """The state of a fit at its end (module docstring): ``loss``; ``grad_norm`` (whitened);
     ``hess_min``, ``hess_max`` (extreme eigenvalues of the whitened Hessian; ~1 where the
-    start's curvature still holds, << 1 for soft directions); ``gtol`` used; ``certified``."""
+    start's curvature still holds, << 1 for soft directions); ``gtol``, ``hess_tol`` used;
+    ``certified``."""
 
     loss: float
     grad_norm: float
     hess_min: float
     hess_max: float
-    gtol: float
+    gtol: float = DEFAULT_GTOL
+    hess_tol: float = HESS_TOL
 
     @property
     def positive_definite(self) -> bool:
-        return bool(self.hess_min > 0.0)
+        """No eigenvalue below ``-hess_tol`` (module docstring)."""
+        return bool(self.hess_min > -self.hess_tol)
 
     @property
     def certified(self) -> bool:

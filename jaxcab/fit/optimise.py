@@ -237,7 +237,8 @@ class BFGSOptions:
     units of the whitened coordinates) of optimistix's Cauchy test on the step and the loss
     change; ``max_steps``; ``gtol``: the largest whitened gradient norm of a converged fit;
     ``restarts``: fresh runs of a fit that stopped with a larger gradient (module
-    docstring); ``batch_size``: how many of the ``n_real x n_starts`` fits advance together
+    docstring); ``polish``: a :class:`LeastSquaresOptions` run from where the fits that still
+    have a larger gradient stopped (None: none); ``batch_size``: how many of the ``n_real x n_starts`` fits advance together
     (vmapped) in the compiled loop over them (``jax.lax.map``), 0 all at once, None
     :func:`default_batch_size` (1 on CPU, 0 on an accelerator)."""
 
@@ -247,6 +248,7 @@ class BFGSOptions:
     gtol: float = DEFAULT_GTOL
     restarts: int = 1
     batch_size: int | None = None
+    polish: LeastSquaresOptions | None = None
 
     #: the optimistix solver (:data:`_SOLVERS`)
     method = "bfgs"
@@ -257,6 +259,9 @@ class BFGSOptions:
         if self.batch_size is not None and (not is_int(self.batch_size) or self.batch_size < 0):
             raise ValueError(f"batch_size must be an integer >= 0 (0: all fits at once), got "
                              f"{self.batch_size!r}")
+        if self.polish is not None and not isinstance(self.polish, LeastSquaresOptions):
+            raise TypeError(f"polish must be None or a LeastSquaresOptions, got "
+                            f"{type(self.polish).__name__}")
         if not is_int(self.restarts) or self.restarts < 0:
             raise ValueError(f"restarts must be an integer >= 0, got {self.restarts!r}")
         for name in ("rtol", "atol", "gtol"):
@@ -299,7 +304,8 @@ class Optimisation:
     data set), ``compile_s``, ``run_s`` (wall seconds; compile includes the Hessian's),
     ``whiten`` the preconditioner ``(T, T_inv)`` used (pass it back to repeat a fit),
     ``n_restarted`` how many fits were restarted, ``objective`` the loss minimised and
-    ``gtol`` the solver's (for :func:`~jaxcab.fit.certify.certify`)."""
+    ``gtol`` the solver's (for :func:`~jaxcab.fit.certify.certify`), ``n_polished`` how many
+    fits the ``polish`` solver ran on (its run time is in ``run_s``, its compilation too)."""
 
     u: np.ndarray
     loss: np.ndarray
@@ -315,6 +321,7 @@ class Optimisation:
     n_restarted: int = 0
     objective: Objective | None = None
     gtol: float = DEFAULT_GTOL
+    n_polished: int = 0
 
     @property
     def u_best(self) -> np.ndarray:
@@ -453,8 +460,26 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
         success = np.where(stalled, again.success, success)
         grad_norm = np.where(stalled, again.grad_norm, grad_norm)
         steps = np.where(stalled, steps + again.num_steps, steps)
+    n_polished = 0
+    polish = solver.polish
+    if polish is not None and np.any(grad_norm > solver.gtol):
+        stalled = grad_norm > solver.gtol
+        n_polished = int(stalled.sum())
+        rest_p = (*rest[:4], jnp.asarray(polish.rtol, jnp.float64),
+                  jnp.asarray(polish.atol, jnp.float64), int(polish.max_steps), batch_size,
+                  polish.method)
+        again = jax.tree.map(np.asarray, jax.block_until_ready(_minimise_batch(
+            *head, jnp.asarray(z.reshape(-1, z.shape[-1])), *rest_p)))
+        better = stalled & np.isfinite(again.loss) & ~(again.loss > loss)
+        pick = better[..., None]
+        u, z = np.where(pick, again.u, u), np.where(pick, again.z, z)
+        loss = np.where(better, again.loss, loss)
+        success = np.where(better, again.success, success)
+        grad_norm = np.where(better, again.grad_norm, grad_norm)
+        steps = np.where(better, steps + again.num_steps, steps)
     t_run = time.perf_counter() - t0
     converged = success & (grad_norm <= solver.gtol)
     best = np.argmin(np.where(np.isfinite(loss), loss, np.inf), axis=1)
     return Optimisation(u, loss, converged, steps, best, u_starts, loss0, t_compile, t_run,
-                        (t_mat, t_inv), grad_norm, n_restarted, objective, solver.gtol)
+                        (t_mat, t_inv), grad_norm, n_restarted, objective, solver.gtol,
+                        n_polished)
