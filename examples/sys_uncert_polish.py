@@ -34,7 +34,7 @@ def main() -> None:
     results = store.results()
     cal = calibration_from_results(results)
     tasks = {t.id: t for t in store.tasks}
-    todo = [r for r, used in zip(results, cal.used) if not used][: args.max]
+    todo = [r for r, used in zip(results, cal.used, strict=True) if not used][: args.max]
     print(f"{len(todo)} uncertified fits of {len(results)}", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

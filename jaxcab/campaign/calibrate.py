@@ -72,7 +72,7 @@ class Calibration:
     @property
     def not_used(self) -> tuple[str, ...]:
         """Ids of the mocks left out of the estimates (failed, unconverged or uncertified)."""
-        return tuple(i for i, u in zip(self.ids, self.used) if not u)
+        return tuple(i for i, u in zip(self.ids, self.used, strict=True) if not u)
 
     def _estimate(self) -> tuple[float, float]:
         if self.n_used == 0:
@@ -193,7 +193,8 @@ def calibration_from_results(results: list[dict], settings: dict | None = None) 
         if cab.get("hess_min") is None:
             return bool(np.all(cab.get("certified") or False))
         return all(Certificate(loss, g, h_lo, h_hi).certified for loss, g, h_lo, h_hi in
-                   zip(cab["loss"], cab["grad_norm"], cab["hess_min"], cab["hess_max"]))
+                   zip(cab["loss"], cab["grad_norm"], cab["hess_min"], cab["hess_max"],
+                       strict=True))
 
     if settings is None:
         r0 = rows[0]
@@ -271,7 +272,8 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     ``psf_sigma`` (arcsec), ``supersampling``; each fitted once by the CAB deflector ``cab``
     (``"sie"`` | ``"sis"``) from the true CAB quantities with ``solver`` and ``max_steps``,
     then ``polish`` (a least-squares method, or ``"none"``) where that stopped with a large
-    gradient (:class:`~jaxcab.fit.optimise.BFGSOptions`), certified (``certify``). ``images``: ``"noisy"`` (one noise realisation) or
+    gradient (:class:`~jaxcab.fit.optimise.BFGSOptions`), certified (``certify``).
+    ``images``: ``"noisy"`` (one noise realisation) or
     ``"noiseless"`` (the mock's model, the data's variance: the bias alone). ``out``: the
     campaign folder (resumed if it exists; default ``calibrations/<label>``); ``client`` a
     Dask client, else ``n_workers`` local processes. Returns a :class:`Calibration`, also

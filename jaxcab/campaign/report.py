@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from jaxcab._atomic import atomic_path, save_figure, write_text_atomic
+from jaxcab.campaign.calibrate import calibration_from_results
 from jaxcab.campaign.spec import METHODS
 from jaxcab.campaign.store import Store
-from jaxcab.campaign.calibrate import calibration_from_results
 from jaxcab.stats import PAIR_LABELS, SIGMA_MEAS
 
 TEN_PERCENT = float(np.log(1.1))

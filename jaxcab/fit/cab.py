@@ -24,9 +24,9 @@ import numpy as np
 
 from jaxcab.fit._init import _start_lens, cab_init
 from jaxcab.fit._inputs import check_source, fit_inputs, realisation
+from jaxcab.fit.certify import certify as certify_fit
 from jaxcab.fit.far_side import far_side_mask
 from jaxcab.fit.macro import _np, _sample_kwargs
-from jaxcab.fit.certify import certify as certify_fit
 from jaxcab.fit.optimise import minimise
 from jaxcab.fit.resample import residual_realizations
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
@@ -137,7 +137,8 @@ def fit_cab(
         log_flux_ratios=np.asarray(est), converged=ok, losses=opt.loss, steps=opt.num_steps,
         best=opt.best, loss_start=opt.loss_start, compile_s=opt.compile_s, run_s=opt.run_s,
         whiten=opt.whiten, excluded_pixels=n_excluded, grad_norm=opt.grad_norm_best,
-        **({} if hess is None else dict(zip(("hess_min", "hess_max", "certified"), hess))),
+        **({} if hess is None
+           else dict(zip(("hess_min", "hess_max", "certified"), hess, strict=True))),
     )
     if not sample:
         return result

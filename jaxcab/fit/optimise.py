@@ -238,9 +238,10 @@ class BFGSOptions:
     change; ``max_steps``; ``gtol``: the largest whitened gradient norm of a converged fit;
     ``restarts``: fresh runs of a fit that stopped with a larger gradient (module
     docstring); ``polish``: a :class:`LeastSquaresOptions` run from where the fits that still
-    have a larger gradient stopped (None: none); ``batch_size``: how many of the ``n_real x n_starts`` fits advance together
-    (vmapped) in the compiled loop over them (``jax.lax.map``), 0 all at once, None
-    :func:`default_batch_size` (1 on CPU, 0 on an accelerator)."""
+    have a larger gradient stopped (None: none); ``batch_size``: how many of the
+    ``n_real x n_starts`` fits advance together (vmapped) in the compiled loop over them
+    (``jax.lax.map``), 0 all at once, None :func:`default_batch_size` (1 on CPU, 0 on an
+    accelerator)."""
 
     rtol: float = 1e-8
     atol: float = 1e-5
