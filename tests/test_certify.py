@@ -116,3 +116,21 @@ def test_polish_finishes_what_bfgs_left_on_a_slope(mock):
     assert polished.losses.min() < short.losses.min()
     with pytest.raises(TypeError, match="polish must be None or a LeastSquaresOptions"):
         BFGSOptions(polish="levenberg_marquardt")
+
+
+def test_truth_profile_pins_the_flux_ratios_and_compares_losses(mock):
+    """Pinned at the truth, the loss can only be >= the free optimum's (up to the solver);
+    the flux ratios end at the truth; truth_profile refuses an Observation."""
+    from jaxcab.fit.checks.truth_profile import truth_profile
+    from jaxcab.observation import Observation
+
+    img = mock.data[None]
+    r = fit_cab(mock, images=img, max_steps=400)
+    prof = truth_profile(mock, r, img, max_steps=60)
+    assert prof.pin_rms < 1e-3
+    assert prof.delta_loss > -1e-6 * abs(prof.loss_free)
+    assert prof.verdict == "model prefers the bias"
+    np.testing.assert_allclose(prof.errors_free,
+                               mock.truth.log_flux_ratios - r.per_realization[0])
+    with pytest.raises(TypeError, match="needs a Mock"):
+        truth_profile(Observation.from_mock(mock), r, img)

@@ -34,6 +34,8 @@ methods = ["epl_shear", "cab"]
 n_realizations = 2
 max_steps = 30
 macro_starts = 1
+sigma_s = 0.03  # the budget the fixture was made with (the defaults moved since)
+pcc = 0.24
 [[group]]
 label = "a"
 suite = "high_snr"
