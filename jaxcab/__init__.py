@@ -53,7 +53,7 @@ _EXPORTS: dict[str, str] = {
     # the fits and their results
     **dict.fromkeys(("CABResult", "FitResult", "fit_cab", "fit_macromodel"), "jaxcab.fit"),
     **dict.fromkeys(("Forecast", "fisher_forecast"), "jaxcab.fit.fisher"),
-    **dict.fromkeys(("Posterior", "sample_posterior"), "jaxcab.fit.sample"),
+    **dict.fromkeys(("NUTSOptions", "Posterior", "sample_posterior"), "jaxcab.fit.sample"),
     # process settings
     "enable_compilation_cache": "jaxcab._runtime",
 }

@@ -3,8 +3,8 @@
     jaxcab demo [--quick | --full] [--out DIR] [--resume]     three mocks fitted, table, figures
     jaxcab lens-demo [--out DIR]                              the lens overview figure
     jaxcab simulate --case baseline --configuration cross --p-min 700 --seed 0 [--quick] -o mock.npz
-    jaxcab fit mock.npz --method cab|macro|macro_multipoles [--n-realizations N] [--sample
-               [--sigma nuts|laplace]] -o DIR
+    jaxcab fit mock.npz --method epl_shear|epl_shear_multipoles|cab [--n-realizations N]
+               [--sample [--sigma nuts|laplace]] -o DIR
     jaxcab report DIR [DIR ...]                               table + figures of fitted folders
 
 Arguments and paths are checked before jax and the fit stack are imported, so a typo is
@@ -17,16 +17,33 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
+import warnings
 from pathlib import Path
 
 from jaxcab._runtime import enable_compilation_cache
+from jaxcab.vocabulary import (
+    MACRO_INITS,
+    MACRO_METHODS,
+    METHODS,
+    JaxcabDeprecationWarning,
+    method_name,
+)
 
 # The choices the parser offers, written here so that parsing imports nothing heavy;
 # tests/test_cli.py checks that they are the library's (mocks.make.CASES,
-# mocks.configuration.CONFIGURATIONS, report.METHODS).
+# mocks.configuration.CONFIGURATIONS).
 CASES = ("baseline", "multipoles", "multipoles_physical", "subhalo")
 CONFIGURATIONS = ("cross", "cusp", "fold")
-METHODS = ("macro", "macro_multipoles", "cab")
+
+
+def _method(text: str) -> str:
+    """--method: an old spelling mapped with a warning; argparse then checks the choices."""
+    return method_name(text, (*METHODS, text), what="--method", stacklevel=2)
+
+
+def _cab_init(text: str) -> str:
+    """--cab-init: an old macromodel name mapped with a warning; paths and 'truth' as given."""
+    return method_name(text, (*MACRO_METHODS, text), what="--cab-init", stacklevel=2)
 
 _MACRO_INIT_HELP = ("how the macromodel starts: 'truth' (the mock's true lens; the default "
                     "until the data-only global search lands) or 'generic' (from the data)")
@@ -45,7 +62,7 @@ def _add_demo(sub) -> None:
                       help=argparse.SUPPRESS)  # tests only: not meaningful numbers
     p.add_argument("--resume", action="store_true",
                    help="reuse the mocks and fits already in --out")
-    p.add_argument("--macro-init", choices=("truth", "generic"), default=None,
+    p.add_argument("--macro-init", choices=MACRO_INITS, default=None,
                    help=_MACRO_INIT_HELP + " (default: jaxcab.demo.MACRO_INIT)")
     p.set_defaults(size="standard")
 
@@ -70,7 +87,7 @@ def _add_simulate(sub) -> None:
 def _add_fit(sub) -> None:
     p = sub.add_parser("fit", help="fit a mock file; writes DIR/mock.npz and fit_<method>.npz")
     p.add_argument("mock", help="a mock file of 'jaxcab simulate'")
-    p.add_argument("--method", required=True, choices=METHODS)
+    p.add_argument("--method", required=True, type=_method, choices=METHODS)
     p.add_argument("--n-realizations", type=int, default=30,
                    help="CAB noise realisations (default 30)")
     p.add_argument("--sample", action="store_true",
@@ -83,16 +100,17 @@ def _add_fit(sub) -> None:
     p.add_argument("--n-starts", type=int, default=8, help="optimiser starts (default 8)")
     p.add_argument("--max-steps", type=int, default=500, help="BFGS steps (default 500)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--macro-init", choices=("truth", "generic"), default="truth",
+    p.add_argument("--macro-init", choices=MACRO_INITS, default="truth",
                    help=_MACRO_INIT_HELP)
     p.add_argument("--n-max", type=int, default=5,
                    help="the source's shapelet order (default 5, the paper's)")
     p.add_argument("--exclude", choices=("none", "far_side"), default="none",
                    help="CAB: leave out the cutout pixels beyond a critical curve of the "
                         "starting lens (far_side; not in the paper; default none)")
-    p.add_argument("--cab-init", default="macro",
-                   help="CAB start: 'macro' (DIR/fit_macro.npz if there, else a new EPL + "
-                        "shear fit), 'truth', or a fit_macro*.npz file")
+    p.add_argument("--cab-init", default="epl_shear", type=_cab_init,
+                   help="CAB start: a macromodel, 'epl_shear' (the default) or "
+                        "'epl_shear_multipoles' (DIR/fit_<that>.npz if there, else a new fit "
+                        "of it), 'truth', or a fit file of 'jaxcab fit' (fit_epl_shear*.npz)")
     p.add_argument("-o", "--output", required=True, help="result folder")
 
 
@@ -135,15 +153,18 @@ def _simulate(args) -> int:
     return 0
 
 
-def _cab_init(args, folder: Path):
+def _cab_start(args, folder: Path):
     from jaxcab.fit.results import FitResult
-    from jaxcab.report import load_fit
+    from jaxcab.report import find_fit_file, load_fit
 
     if args.cab_init == "truth":
         return "truth"
-    path = folder / "fit_macro.npz" if args.cab_init == "macro" else Path(args.cab_init)
-    if args.cab_init == "macro" and not path.is_file():
-        return None  # run_fit fits EPL + shear first
+    if args.cab_init in MACRO_METHODS:
+        path = find_fit_file(folder, args.cab_init)
+        if path is None:
+            return args.cab_init  # run_fit fits that macromodel first
+    else:
+        path = Path(args.cab_init)
     result, _, info = load_fit(path)
     if not isinstance(result, FitResult):
         raise ValueError(f"--cab-init {path} does not hold a macromodel fit")
@@ -167,11 +188,10 @@ def _fit(args) -> int:
                          f"from {args.mock}): use another -o folder")
     nuts = dict(num_warmup=args.num_warmup, num_samples=args.num_samples,
                 chunk_size=min(100, args.num_samples))
-    cab_init = _cab_init(args, folder) if args.method == "cab" else None
-    macro_init = None if args.macro_init == "generic" else "truth"
-    if macro_init == "truth":
+    cab_init = _cab_start(args, folder) if args.method == "cab" else None
+    if args.macro_init == "truth":
         print("NOTE: the macromodel starts (or started) at the TRUE lens (--macro-init truth)")
-    kw = dict(seed=args.seed, macro_init=macro_init, n_realizations=args.n_realizations,
+    kw = dict(seed=args.seed, macro_init=args.macro_init, n_realizations=args.n_realizations,
               sample=args.sample, nuts=nuts, n_starts=args.n_starts, max_steps=args.max_steps,
               cab_init=cab_init, macro_sigma=args.sigma, cab_sigma=args.sigma,
               n_max=args.n_max, cab_exclude=None if args.exclude == "none" else args.exclude)
@@ -195,9 +215,10 @@ def check_args(args) -> None:
                 raise ValueError(f"{flag} must be >= 1, got {getattr(args, name)}")
         if not Path(args.mock).is_file():
             raise ValueError(f"no mock file at {args.mock}")
-        if args.method == "cab" and args.cab_init not in ("macro", "truth") \
+        if args.method == "cab" and args.cab_init not in (*MACRO_METHODS, "truth") \
                 and not Path(args.cab_init).is_file():
-            raise ValueError(f"--cab-init: no fit file at {args.cab_init} (or 'macro', 'truth')")
+            raise ValueError(f"--cab-init: no fit file at {args.cab_init} (or one of "
+                             f"{(*MACRO_METHODS, 'truth')})")
     elif args.command == "report":
         for folder in map(Path, args.folders):
             if not (folder / "mock.npz").is_file():
@@ -205,6 +226,13 @@ def check_args(args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    with warnings.catch_warnings():
+        # old spellings (flags, files) are the user's to fix: say so, once each
+        warnings.simplefilter("default", JaxcabDeprecationWarning)
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -214,8 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "demo":
             from jaxcab.demo import run_demo
 
-            macro_init = {"truth": "truth", "generic": "generic", None: None}[args.macro_init]
-            run_demo(args.out, size=args.size, resume=args.resume, macro_init=macro_init)
+            run_demo(args.out, size=args.size, resume=args.resume, macro_init=args.macro_init)
         elif args.command == "lens-demo":
             from jaxcab.demo import run_lens_demo
 

@@ -6,8 +6,9 @@ each by EPL + shear (multi-start BFGS, then NUTS for sigma) and by CAB models on
 noise realisations (one vmapped BFGS, then NUTS on one realisation for Sigma_stat), prints
 the table of predicted vs true flux ratios with sigma and delta F, and writes the fit panels
 and flux-ratio corner plots (:mod:`jaxcab.report`). Every step is stored as soon as it is
-done (``<out>/<case>/mock.npz``, ``fit_macro.npz``, ``fit_cab.npz``); ``resume=True`` reuses
-them, so an interrupted run loses nothing finished.
+done (``<out>/<case>/mock.npz``, ``fit_epl_shear.npz``, ``fit_cab.npz``); ``resume=True``
+reuses them (also the ``fit_macro.npz`` of older runs), so an interrupted run loses nothing
+finished.
 
 Sizes (:data:`SIZES`): ``"tiny"`` (tests), ``"quick"`` (CI), ``"standard"`` (the default:
 minutes on 2 cores), ``"full"`` (the paper's set-up: 200 x 200 pixels, 40-pixel cutouts,
@@ -28,10 +29,12 @@ from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
 from jaxcab.solve import critical_curves_and_caustics, point_in_caustic, solve_lens_equation
+from jaxcab.vocabulary import macro_init_name
 
-#: How the macromodel is started. "truth" (the mock's true lens) while the data-only guess
-#: (``init=None``) can fail on small mocks; set it to None to start from the data only.
-MACRO_INIT: str | None = "truth"
+#: How the macromodel is started (:data:`jaxcab.vocabulary.MACRO_INITS`): "truth" (the mock's
+#: true lens) while the data-only guess ("generic") can fail on small mocks; set it to
+#: "generic" to start from the data only.
+MACRO_INIT: str = "truth"
 
 #: the three cases, with the configuration and seed of each demo mock
 CASES = (("baseline", "cross", 1), ("multipoles", "cusp", 2), ("subhalo", "fold", 3))
@@ -66,14 +69,15 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
              cases=CASES, resume: bool = False, macro_init: str | None = None,
              log: Callable[[str], None] = print) -> dict:
     """The three-case flux-ratio demo (see the module docstring). ``cases``: ``(case,
-    configuration, seed)`` triples; ``macro_init``: default :data:`MACRO_INIT`. Returns
+    configuration, seed)`` triples; ``macro_init``: ``"truth"`` or ``"generic"``, None for
+    :data:`MACRO_INIT`. Returns
     ``{"rows": table rows, "folders": per-case folders, "wall_s": seconds}``."""
     from jaxcab.mocks import Mock
-    from jaxcab.report import load_fit, run_fit, save_fit, write_report
+    from jaxcab.report import find_fit_file, load_fit, run_fit, save_fit, write_report
 
     if size not in SIZES:
         raise ValueError(f"size must be one of {tuple(SIZES)}, got {size!r}")
-    macro_init = MACRO_INIT if macro_init is None else macro_init
+    macro_init = macro_init_name(MACRO_INIT if macro_init is None else macro_init)
     s = SIZES[size]
     out = Path(out_dir)
     t0 = time.perf_counter()
@@ -85,7 +89,8 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
         f"{s['nuts']['num_samples']} steps")
     if macro_init == "truth":
         log("NOTE: the macromodel fits start at the TRUE lens (init='truth'; set "
-            "jaxcab.demo.MACRO_INIT = None or --macro-init generic to start from the data)")
+            "jaxcab.demo.MACRO_INIT = 'generic' or --macro-init generic to start from the "
+            "data)")
     log("NOTE: macromodel sigma = 50% half-width of its NUTS posterior (the paper's); CAB "
         "Sigma_stat from NUTS on one realisation + Sigma_sys")
     folders = []
@@ -104,13 +109,13 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
         common = dict(seed=seed, macro_init=macro_init, nuts=s["nuts"], n_starts=s["n_starts"],
                       max_steps=s["max_steps"], log=log)
         say(f"{case}: EPL + shear fit + NUTS")
-        macro_file = folder / "fit_macro.npz"
-        if resume and macro_file.is_file():
+        macro_file = find_fit_file(folder, "epl_shear") if resume else None
+        if macro_file is not None:
             macro = load_fit(macro_file)[0]
-            log("      reused fit_macro.npz")
+            log(f"      reused {macro_file.name}")
         else:
-            macro, view, info = run_fit(mock, "macro", **common)
-            save_fit(folder, "macro", macro, view, info)
+            macro, view, info = run_fit(mock, "epl_shear", **common)
+            save_fit(folder, "epl_shear", macro, view, info)
         say(f"{case}: CAB fits of {s['n_realizations']} realisations + NUTS")
         if not (resume and (folder / "fit_cab.npz").is_file()):
             cab, view, info = run_fit(mock, "cab", cab_init=macro,
@@ -121,7 +126,7 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
     say("table and figures")
     rows = write_report(folders, log=log, table_path=out / "flux_ratios.txt")
     wall = time.perf_counter() - t0
-    log(f"wrote {out}/flux_ratios.txt and per case fit_macro.png, fit_cab.png, "
+    log(f"wrote {out}/flux_ratios.txt and per case fit_epl_shear.png, fit_cab.png, "
         f"flux_ratio_corner.png; total {wall:.0f} s")
     return {"rows": rows, "folders": folders, "wall_s": wall}
 

@@ -3,7 +3,10 @@ delta F, anomaly flag) and the figures (fit panels, flux-ratio corner). Shared b
 ``jaxcab fit``, ``jaxcab report`` and ``jaxcab demo``.
 
 A result folder holds ``mock.npz`` (:meth:`~jaxcab.mocks.Mock.save`) and one
-``fit_<method>.npz`` per method (:func:`~jaxcab.fit.storage.save_result`, with the
+``fit_<method>.npz`` per method (``fit_epl_shear.npz``, ``fit_epl_shear_multipoles.npz``,
+``fit_cab.npz``: the names of :mod:`jaxcab.vocabulary`; the ``fit_macro.npz`` and
+``fit_macro_multipoles.npz`` of older folders are read too, with a deprecation warning)
+(:func:`~jaxcab.fit.storage.save_result`, with the
 :class:`~jaxcab.plots.fit.FitView` of the fit under ``extra``); :func:`write_report` reads
 any number of such folders and writes ``flux_ratios.txt`` and the figures into each.
 
@@ -31,20 +34,40 @@ import numpy as np
 from jaxcab._atomic import save_figure, write_text_atomic
 from jaxcab.fit.cab import fit_cab
 from jaxcab.fit.macro import fit_macromodel
-from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
+from jaxcab.fit.results import CABResult, FitResult, NotConvergedError, method_of
 from jaxcab.fit.storage import load_result, save_result
 from jaxcab.fit.uncertainty import macro_laplace
 from jaxcab.mocks.mock import Mock
 from jaxcab.stats import PAIR_LABELS, SIGMA_MEAS, anomaly_flags, normalized_errors
+from jaxcab.vocabulary import (
+    MACRO_METHODS,
+    METHOD_LABELS,
+    METHODS,
+    OLD_METHODS,
+    deprecated,
+    macro_init_name,
+    method_name,
+)
 
-METHODS = ("macro", "macro_multipoles", "cab")
-METHOD_LABELS = {"macro": "EPL + shear", "macro_multipoles": "EPL + shear + multipoles",
-                 "cab": "CAB"}
-METHOD_COLORS = {"macro": "k", "macro_multipoles": "tab:blue", "cab": "tab:red"}
+METHOD_COLORS = {"epl_shear": "k", "epl_shear_multipoles": "tab:blue", "cab": "tab:red"}
 
 
-def _fit_file(folder: Path, method: str) -> Path:
+def fit_file(folder: str | Path, method: str) -> Path:
+    """``folder/fit_<method>.npz``: where :func:`save_fit` stores a fit by ``method``."""
     return Path(folder) / f"fit_{method}.npz"
+
+
+def find_fit_file(folder: str | Path, method: str) -> Path | None:
+    """The fit by ``method`` stored in ``folder``: :func:`fit_file`, else the file of the old
+    method name (``fit_macro.npz`` for ``"epl_shear"``; a deprecation warning), else None."""
+    path = fit_file(folder, method)
+    if path.is_file():
+        return path
+    for old, new in OLD_METHODS.items():
+        if new == method and fit_file(folder, old).is_file():
+            deprecated(fit_file(folder, old).name, path.name, "fit file name", stacklevel=2)
+            return fit_file(folder, old)
+    return None
 
 
 def laplace_sigma(mock: Mock, result: FitResult) -> FitResult:
@@ -56,20 +79,25 @@ def laplace_sigma(mock: Mock, result: FitResult) -> FitResult:
     return dataclasses.replace(result, covariance=cov, sigma=sigma, sigma_std=std)
 
 
-def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
-            cab_init: FitResult | str | None = None, n_realizations: int = 30,
-            sample: bool = True, nuts: dict | None = None, n_starts: int = 4,
+def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init: str = "truth",
+            cab_init: FitResult | str | None = "epl_shear", n_realizations: int = 30,
+            sample: bool = True, nuts=None, n_starts: int = 4,
             max_steps: int = 300, macro_sigma: str = "nuts", cab_sigma: str = "nuts",
             n_max: int = 5, cab_exclude: str | None = None,
             log: Callable[[str], None] = print):
     """Fit ``mock`` by ``method`` (one of :data:`METHODS`); returns ``(result, view, info)``.
 
-    Macromodels start from ``macro_init`` (``"truth"``, or ``"generic"`` / None for the
-    data-only guess of :func:`~jaxcab.fit.fit_macromodel`). CAB starts from ``cab_init``: a
-    macromodel :class:`FitResult` (the paper's advice), ``"truth"``, or None (fit EPL + shear first
-    from ``macro_init``). The CAB noise realisations are drawn here (the key of ``seed``, as
-    ``fit_cab`` would) so the view shows the realisation that was sampled. ``nuts``: the
-    sampler options (``num_warmup``, ``num_samples``, ``chunk_size``) when ``sample``.
+    ``method``: ``"epl_shear"``, ``"epl_shear_multipoles"`` or ``"cab"``
+    (:mod:`jaxcab.vocabulary`; the old ``"macro"``, ``"macro_multipoles"`` are read with a
+    deprecation warning). Macromodels start from ``macro_init`` (``"truth"``, or
+    ``"generic"`` for the data-only guess of :func:`~jaxcab.fit.fit_macromodel`). CAB starts
+    from ``cab_init``: a macromodel :class:`FitResult` (the paper's advice), ``"truth"``, or
+    the name of a macromodel to fit first from ``macro_init`` (``"epl_shear"``, the default,
+    also None, or ``"epl_shear_multipoles"``). The CAB noise realisations are drawn here (the
+    key of ``seed``, as ``fit_cab`` would) so the view shows the realisation that was
+    sampled. ``nuts``: the sampler options when ``sample`` (a
+    :class:`~jaxcab.fit.sample.NUTSOptions` or a dict of its fields: ``num_warmup``,
+    ``num_samples``, ``chunk_size``, ...).
     ``macro_sigma``: with ``sample``, the macromodel's sigma from ``"nuts"`` (the default, the
     paper's MCMC: the 50% half-width of the posterior draws) or ``"laplace"``
     (:func:`laplace_sigma`: the Fisher matrix at the best fit, no sampling). ``cab_sigma``:
@@ -84,19 +112,23 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
         if v not in ("laplace", "nuts"):
             raise ValueError(f"{name} must be 'laplace' or 'nuts', got {v!r}")
 
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if macro_init not in ("truth", "generic", None):
-        raise ValueError(f"macro_init must be 'truth' or 'generic', got {macro_init!r}")
+    method = method_name(method, stacklevel=2)
+    macro_init = macro_init_name(macro_init, stacklevel=2)
     if cab_exclude not in (None, "far_side"):
         raise ValueError(f"cab_exclude must be None or 'far_side', got {cab_exclude!r}")
+    if cab_init is None:
+        cab_init = "epl_shear"
+    elif isinstance(cab_init, str) and cab_init != "truth":
+        cab_init = method_name(cab_init, MACRO_METHODS, what="cab_init", stacklevel=2)
+    elif not isinstance(cab_init, FitResult | str):
+        raise TypeError(f"cab_init must be a FitResult, 'truth' or one of {MACRO_METHODS}, "
+                        f"got {type(cab_init).__name__}")
     info = {"method": method, "seed": int(seed), "sample": bool(sample),
-            "macro_init": "truth" if macro_init == "truth" else "generic", "n_max": int(n_max)}
+            "macro_init": macro_init, "n_max": int(n_max)}
     t0 = time.perf_counter()
-    if method.startswith("macro"):
-        model = "epl_shear_multipoles" if method == "macro_multipoles" else "epl_shear"
+    if method in MACRO_METHODS:
         nuts_macro = sample and macro_sigma == "nuts"
-        result = fit_macromodel(mock, model, seed=seed, init=macro_init, n_starts=n_starts,
+        result = fit_macromodel(mock, method, seed=seed, init=macro_init, n_starts=n_starts,
                                 max_steps=max_steps, sample=nuts_macro, sample_options=nuts,
                                 n_max=n_max)
         if sample and not nuts_macro:
@@ -109,15 +141,13 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
         log(f"      {METHOD_LABELS[method]}: converged {result.converged}, loss "
             f"{result.loss:.1f}, {time.perf_counter() - t0:.0f} s")
     else:
-        if cab_init is None:
-            log("      CAB init: fitting EPL + shear first (no sampling)")
-            cab_init = fit_macromodel(mock, "epl_shear", seed=seed, init=macro_init,
+        if isinstance(cab_init, str) and cab_init in MACRO_METHODS:
+            log(f"      CAB init: fitting {METHOD_LABELS[cab_init]} first (no sampling)")
+            cab_init = fit_macromodel(mock, cab_init, seed=seed, init=macro_init,
                                       n_starts=n_starts, max_steps=max_steps, n_max=n_max)
-        info["cab_init"] = cab_init if isinstance(cab_init, str) else "macro"
+        info["cab_init"] = cab_init if isinstance(cab_init, str) else method_of(cab_init.model)
         info["cab_exclude"] = cab_exclude or "none"
         info["cab_sigma"] = cab_sigma if sample else "none"
-        if isinstance(cab_init, str) and cab_init != "truth":
-            raise ValueError(f"cab_init must be a FitResult, 'truth' or None, got {cab_init!r}")
         images = np.asarray(mock.noise_realizations(n_realizations, jax.random.PRNGKey(seed)))
         kw = dict(init=cab_init, seed=seed, images=images, max_steps=max_steps, n_max=n_max,
                   exclude=cab_exclude)
@@ -139,17 +169,31 @@ def run_fit(mock: Mock, method: str, *, seed: int = 0, macro_init="truth",
 
 
 def save_fit(folder: str | Path, method: str, result, view, info: dict) -> Path:
-    """Store a fit of :func:`run_fit` as ``folder/fit_<method>.npz``."""
+    """Store a fit of :func:`run_fit` as ``folder/fit_<method>.npz`` (:func:`fit_file`)."""
+    method = method_name(method, stacklevel=2)
     extra = {f"view.{k}": v for k, v in view.to_arrays().items()}
-    return save_result(_fit_file(folder, method), result, extra=extra,
-                       info={**info, "view": view.meta()})
+    return save_result(fit_file(folder, method), result, extra=extra,
+                       info={**info, "method": method, "view": view.meta()})
+
+
+def _current_info(info: dict) -> dict:
+    """``info`` of a fit file with the method names of files written before
+    :mod:`jaxcab.vocabulary` ("macro", "macro_multipoles") mapped to today's."""
+    out = dict(info)
+    for key in ("method", "cab_init"):
+        if out.get(key) in OLD_METHODS:
+            deprecated(out[key], OLD_METHODS[out[key]], f"the fit file's {key}", stacklevel=3)
+            out[key] = OLD_METHODS[out[key]]
+    return out
 
 
 def load_fit(path: str | Path):
-    """``(result, view, info)`` of a file written by :func:`save_fit`."""
+    """``(result, view, info)`` of a file written by :func:`save_fit` (the method names in
+    ``info`` of older files mapped to today's)."""
     from jaxcab.plots.fit import FitView
 
     result, extra, info = load_result(path)
+    info = _current_info(info)
     arrays = {k[len("view."):]: v for k, v in extra.items() if k.startswith("view.")}
     view = FitView.from_parts(arrays, info["view"]) if arrays else None
     return result, view, info
@@ -282,7 +326,8 @@ def load_folder(folder: str | Path) -> tuple[Mock, dict]:
     if not (folder / "mock.npz").is_file():
         raise ValueError(f"{folder} is not a result folder (no mock.npz)")
     mock = Mock.load(folder / "mock.npz")
-    fits = {m: load_fit(_fit_file(folder, m)) for m in METHODS if _fit_file(folder, m).is_file()}
+    files = {m: find_fit_file(folder, m) for m in METHODS}
+    fits = {m: load_fit(p) for m, p in files.items() if p is not None}
     if not fits:
         raise ValueError(f"{folder} holds no fit_<method>.npz (methods: {METHODS})")
     return mock, fits
@@ -294,7 +339,8 @@ def _init_note(method: str, info: dict) -> str:
     if info.get("macro_init") != "truth":
         return ""
     if method == "cab":
-        return "note: CAB was started from an EPL + shear fit that began at the true lens"
+        start = METHOD_LABELS.get(info.get("cab_init"), "EPL + shear")
+        return f"note: CAB was started from an {start} fit that began at the true lens"
     return f"note: {METHOD_LABELS[method]} was started at the true lens (init='truth')"
 
 

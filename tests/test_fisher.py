@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxcab  # noqa: F401  (float64)
-from jaxcab.fit import cab_init
+from jaxcab.fit import MacroModel, cab_init
 from jaxcab.fit import fisher as fm
 from jaxcab.fit.fisher import (
     cab_scaling_direction,
@@ -23,6 +23,7 @@ from jaxcab.fit.fisher import (
 from jaxcab.likelihood import ImagePositions, log_likelihood, make_data, make_problem
 from jaxcab.mocks import make_mock
 from jaxcab.stats import ETA, log_flux_ratios
+from jaxcab.vocabulary import JaxcabDeprecationWarning
 
 
 # ------------------------------------------------------------------ linear-Gaussian toy
@@ -90,7 +91,7 @@ def cab(mock):
 
 @pytest.fixture(scope="module")
 def macro(mock):
-    return fisher_forecast(mock, "truth", "macro")
+    return fisher_forecast(mock, "truth", "epl_shear")
 
 
 def test_forecast_shapes_and_invariants(cab, macro, mock):
@@ -227,7 +228,7 @@ def test_cab_likelihood_is_flat_along_the_scaling_direction(mock):
 
 def test_macro_forecast_and_priors(mock, macro):
     # a tight prior on the slope can only shrink every flux-ratio error
-    tight = fisher_forecast(mock, "truth", "macro", priors={"t": 1e-4})
+    tight = fisher_forecast(mock, "truth", "epl_shear", priors={"t": 1e-4})
     assert np.all(tight.sigma <= macro.sigma * (1 + 1e-9))
     assert tight.parameter_sigma()["t"] < 1e-4
     np.testing.assert_allclose(tight.fisher - macro.fisher,
@@ -235,24 +236,54 @@ def test_macro_forecast_and_priors(mock, macro):
                                atol=1e-6 * np.abs(macro.fisher).max())
 
 
+def test_the_old_method_name_and_the_default_method(mock, macro):
+    with pytest.warns(JaxcabDeprecationWarning, match="'macro'.*'epl_shear'"):
+        old = fisher_forecast(mock, "truth", "macro")
+    assert old.method == macro.method == "epl_shear"
+    np.testing.assert_array_equal(old.log_flux_ratio_covariance,
+                                  macro.log_flux_ratio_covariance)
+    # "macro" meant either macromodel: the one of the set-up or of the parameters
+    with pytest.warns(JaxcabDeprecationWarning, match="'epl_shear_multipoles'"):
+        assert fm.resolve_method("macro", {"multipole_1": 0.0}) == "epl_shear_multipoles"
+    with pytest.warns(JaxcabDeprecationWarning, match="'epl_shear_multipoles'"):
+        assert fm.resolve_method("macro_multipoles", "truth") == "epl_shear_multipoles"
+    # no method: the set-up's (of model=, a pair or a fit result), else CAB
+    setup, params = cab_init(mock, "truth")
+    assert fm.resolve_method(None, "truth") == "cab"
+    assert fm.resolve_method(None, (setup, params)) == "cab"
+    assert fm.resolve_method(None, {}, MacroModel(multipoles=True)) == "epl_shear_multipoles"
+    assert fm.resolve_method(None, (MacroModel(), {})) == "epl_shear"
+
+
 def test_bad_input(mock):
     with pytest.raises(ValueError, match="method"):
         fisher_forecast(mock, "truth", "sie")
     with pytest.raises(ValueError, match="unknown parameter"):
-        fisher_forecast(mock, "truth", "macro", priors={"q": 0.1})
+        fisher_forecast(mock, "truth", "epl_shear", priors={"q": 0.1})
     with pytest.raises(ValueError, match="sigma"):
-        fisher_forecast(mock, "truth", "macro", priors={"t": 0.0})
+        fisher_forecast(mock, "truth", "epl_shear", priors={"t": 0.0})
     with pytest.raises(ValueError, match="positions"):
-        fisher_forecast(mock, "truth", "macro", positions="fit")
-    with pytest.raises(ValueError, match="positions"):
-        fisher_forecast(mock, "truth", "macro", positions=0.004)
+        fisher_forecast(mock, "truth", "epl_shear", positions="fit")
+    with pytest.raises(TypeError, match="positions"):
+        fisher_forecast(mock, "truth", "epl_shear", positions=0.004)
     with pytest.raises(TypeError, match="Mock"):
-        fisher_forecast(np.zeros((90, 90)), {}, "macro")
+        fisher_forecast(np.zeros((90, 90)), {}, "epl_shear")
+    # wrong types: TypeError before anything is computed
+    for kw, name in ((dict(method=1), "method"), (dict(model="epl_shear"), "model"),
+                     (dict(priors=[0.1]), "priors"), (dict(profile_linear="yes"),
+                                                      "profile_linear"),
+                     (dict(cab_gauge=None), "cab_gauge"), (dict(cond_max="1e12"), "cond_max")):
+        with pytest.raises(TypeError, match=name):
+            fisher_forecast(mock, "truth", **kw)
+    with pytest.raises(TypeError, match="params"):
+        fisher_forecast(mock, [1.0, 2.0], "epl_shear")
     with pytest.raises(ValueError, match="params"):
         fisher_forecast(mock, "best", "cab")
     setup, params = cab_init(mock, "truth")
     with pytest.raises(ValueError, match="MacroModel"):
-        fisher_forecast(mock, (setup, params), "macro")
+        fisher_forecast(mock, (setup, params), "epl_shear")
+    with pytest.raises(ValueError, match=r"MacroModel\(multipoles=True\)"):
+        fisher_forecast(mock, "truth", "epl_shear_multipoles", model=MacroModel())
     with pytest.raises(ValueError, match="shape"):
         fisher_forecast(mock, (setup, {**params, "ps_x": params["ps_x"][:3]}), "cab")
     problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)

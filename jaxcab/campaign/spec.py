@@ -40,13 +40,11 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from jaxcab.fit.macro import MODELS
+from jaxcab.fit.sample import NUTSOptions
 from jaxcab.mocks.make import CASES, check_mock_options
 from jaxcab.mocks.suites import PAPER27_CASES, SUITES, MockSpec, suite_specs
-
-METHODS = (*MODELS, "cab")
-"""Fit methods a task can run: the two macromodels of :func:`~jaxcab.fit.fit_macromodel`
-and ``"cab"`` (:func:`~jaxcab.fit.fit_cab`)."""
+from jaxcab.vocabulary import MACRO_INITS, METHODS, OLD_METHODS, method_name
+from jaxcab.vocabulary import MACRO_METHODS as MODELS
 
 FIT_DEFAULTS: dict[str, Any] = dict(
     methods=list(METHODS),
@@ -58,7 +56,7 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     cab_init="truth",       # "truth" or one of MODELS (init from that macro fit)
     sample=False,           # NUTS for the sigmas (paper); "laplace": CAB with Fisher for
                             # Sigma_MCMC; False: Fisher (macro) / realisation scatter (CAB)
-    sample_options={},
+    sample_options={},      # NUTS options (jaxcab.fit.sample.NUTSOptions fields)
     sigma_s=0.030,          # CAB systematic budget (paper Table sys_uncert, baseline)
     pcc=0.24,               # c² / sigma_s²
     max_retries=1,          # reruns of a task whose worker process died
@@ -138,6 +136,11 @@ def _check_fit(fit: dict, where: str) -> dict:
     _check_keys(fit, set(FIT_DEFAULTS), f"{where} [fit]")
     out = {**FIT_DEFAULTS, **fit}
     methods = out["methods"]
+    if isinstance(methods, list):  # the old spellings, mapped with a warning
+        methods = [method_name(m, METHODS, what=f"{where}: fit.methods entry")
+                   if isinstance(m, str) and m in OLD_METHODS else m for m in methods]
+    if isinstance(out["cab_init"], str) and out["cab_init"] in OLD_METHODS:
+        out["cab_init"] = method_name(out["cab_init"], MODELS, what=f"{where}: fit.cab_init")
     if (not isinstance(methods, list) or not methods
             or any(m not in METHODS for m in methods) or len(set(methods)) != len(methods)):
         raise ValueError(f"{where}: fit.methods must be a non-empty list of distinct names "
@@ -157,7 +160,7 @@ def _check_fit(fit: dict, where: str) -> dict:
             and out["cab_init"] not in out["methods"]:
         raise ValueError(f"{where}: fit.cab_init = {out['cab_init']!r} needs that macromodel "
                          f"in fit.methods")
-    if out["macro_init"] not in ("truth", "generic"):
+    if out["macro_init"] not in MACRO_INITS:
         raise ValueError(f"{where}: fit.macro_init must be 'truth' or 'generic', "
                          f"got {out['macro_init']!r}")
     if not (isinstance(out["sample"], bool) or out["sample"] == "laplace"):
@@ -165,6 +168,10 @@ def _check_fit(fit: dict, where: str) -> dict:
                          f"{out['sample']!r}")
     if not isinstance(out["sample_options"], dict):
         raise ValueError(f"{where}: fit.sample_options must be a table")
+    try:
+        NUTSOptions.of(out["sample_options"])
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{where}: fit.sample_options: {err}") from err
     if out["cab_exclude"] not in ("none", "far_side"):
         raise ValueError(f"{where}: fit.cab_exclude must be \"none\" or \"far_side\", got "
                          f"{out['cab_exclude']!r}")

@@ -33,6 +33,7 @@ import numpy as np
 
 from jaxcab._runtime import enable_compilation_cache
 from jaxcab.campaign.spec import FIT_DEFAULTS, Task
+from jaxcab.fit.sample import NUTSOptions
 
 
 def _sigma(cov, sigma=None):
@@ -43,6 +44,11 @@ def _sigma(cov, sigma=None):
     return np.sqrt(np.clip(np.diag(np.asarray(cov)), 0, None)).tolist()
 
 
+def _nuts_options(fit: dict):
+    """The task's ``sample_options`` table as :class:`~jaxcab.fit.sample.NUTSOptions`."""
+    return NUTSOptions.of(fit["sample_options"], what="fit.sample_options")
+
+
 def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
     from jaxcab.fit.macro import fit_macromodel
 
@@ -51,7 +57,7 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
     nuts = fit["sample"] is True
     r = fit_macromodel(mock, model, seed, init=fit["macro_init"], n_starts=fit["macro_starts"],
                        max_steps=fit["max_steps"], sample=True if nuts else "laplace",
-                       sample_options=fit["sample_options"] or None)
+                       sample_options=_nuts_options(fit))
     sigma = r.sigma if nuts else None
     if nuts:
         cov, kind = r.covariance.tolist(), "nuts_half_width_50"
@@ -79,7 +85,7 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
         mock = with_cutout_size(mock, size)
     r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
                 max_steps=fit["max_steps"], sample=fit["sample"],
-                sample_options=fit["sample_options"] or None, sigma_s=sigma_s, c=c,
+                sample_options=_nuts_options(fit), sigma_s=sigma_s, c=c,
                 exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
                 n_max=fit["cab_n_max"])
     ok = np.asarray(r.converged)

@@ -8,9 +8,10 @@ forecasts and checks. The user API is exported here; the modules:
 - ``optimise``: :class:`Objective`, :class:`BFGSOptions`, :func:`minimise` (whitened,
   multi-start BFGS, vmapped over realisations); ``global_search``: starts from the images;
 - ``macro``: :func:`fit_macromodel`; ``cab``: :func:`fit_cab`; ``results``: the result types;
-- ``sample``: NUTS (:func:`sample_posterior`); ``uncertainty``: the budgets; ``fisher``:
-  :func:`fisher_forecast`; ``forecast_scan``: forecasts over a grid; ``resample``: residual
-  resampling for real data; ``storage``: fit files; ``arviz``: ArviZ export;
+- ``sample``: NUTS (:class:`NUTSOptions`, :func:`sample_posterior`); ``uncertainty``: the
+  budgets; ``fisher``: :func:`fisher_forecast`; ``forecast_scan``: forecasts over a grid;
+  ``resample``: residual resampling for real data; ``storage``: fit files; ``arviz``: ArviZ
+  export;
 - ``checks``: ``robustness`` (:func:`cab_robustness_check`), ``cutout_check``
   (:func:`cab_cutout_check`), ``source_order`` (:func:`source_order_bic`); ``far_side``:
   the mask of ``fit_cab(exclude="far_side")`` (:func:`far_side_mask`).
@@ -33,7 +34,7 @@ from jaxcab.fit.fisher import Forecast, fisher_forecast
 from jaxcab.fit.macro import fit_macromodel
 from jaxcab.fit.optimise import BFGSOptions, Objective, minimise
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
-from jaxcab.fit.sample import Posterior, sample_posterior
+from jaxcab.fit.sample import NUTSOptions, Posterior, sample_posterior
 from jaxcab.fit.setups import (
     AbstractSetup,
     CABModel,
@@ -60,7 +61,7 @@ from jaxcab.fit.transforms import (
 __all__ = [
     "AbstractSetup", "BFGSOptions", "CABModel", "CABResult", "CutoutCheck", "Ellipticity",
     "FitInputs", "FitResult", "Forecast", "Identity", "Interval", "MacroModel",
-    "NotConvergedError", "Objective", "ParameterSpace", "Positive", "Posterior",
+    "NUTSOptions", "NotConvergedError", "Objective", "ParameterSpace", "Positive", "Posterior",
     "RobustnessCheck", "SignedLog", "SourceOrderBIC", "Transform", "amplitude_angle",
     "cab_cutout_check", "cab_init", "cab_magnifications", "cab_model_from_lens",
     "cab_robustness_check", "components", "ellipticity_from_q_phi", "far_side_mask",

@@ -98,4 +98,5 @@ def _cab_init(mock: Mock, init) -> tuple[CABModel, dict]:
                                    center=(float(c[0]), float(c[1])))
     if isinstance(init, tuple) and len(init) == 2 and isinstance(init[0], CABModel):
         return init[0], dict(init[1])
-    raise ValueError(f"init must be 'truth', a FitResult or (CABModel, params), got {init!r}")
+    raise TypeError(f"init must be 'truth', a FitResult or (CABModel, params), got "
+                    f"{type(init).__name__}")

@@ -78,6 +78,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import numbers
 from collections.abc import Mapping, Sequence
 
 import equinox as eqx
@@ -88,7 +89,7 @@ from jaxtyping import Array, Float
 
 from jaxcab.fit._init import _truth_source, cab_init, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
-from jaxcab.fit.results import CABResult, FitResult
+from jaxcab.fit.results import CABResult, FitResult, method_of
 from jaxcab.fit.setups import CABModel, MacroModel, macro_params, with_lens_light
 from jaxcab.fit.transforms import ParameterSpace
 from jaxcab.imaging.noise import variance
@@ -99,11 +100,11 @@ from jaxcab.likelihood.problem import CutoutData, CutoutProblem
 from jaxcab.mocks.mock import Mock
 from jaxcab.observation import Observation
 from jaxcab.stats import PAIR_LABELS
+from jaxcab.vocabulary import METHODS, deprecated, method_name
 
 #: condition number of the Jacobi-scaled Fisher matrix above which it is refused
 DEFAULT_COND_MAX = 1e12
 
-METHODS = ("cab", "macro")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -388,7 +389,9 @@ def _realization_of(result: CABResult) -> int:
     return int(ok[0]) if ok.size else 0
 
 
-def _setup_and_params(mock, params, method, model):
+def _unpack(params, model):
+    """``(params, model)`` of a ``(model, params)`` pair or a fit result (the CAB's forecast
+    realisation); others as given."""
     if isinstance(params, tuple) and len(params) == 2 and isinstance(
             params[0], CABModel | MacroModel):
         model, params = params
@@ -399,6 +402,40 @@ def _setup_and_params(mock, params, method, model):
         k = _realization_of(params)
         model = params.model if model is None else model
         params = {name: v[k] for name, v in params.params.items()}
+    if model is not None and not isinstance(model, CABModel | MacroModel):
+        raise TypeError(f"model must be a CABModel, a MacroModel or None, got "
+                        f"{type(model).__name__}")
+    return params, model
+
+
+def resolve_method(method, params, model=None, *, stacklevel: int = 2) -> str:
+    """The method of a forecast of ``params`` (as :func:`fisher_forecast` takes them):
+    ``method`` (:data:`METHODS`), or None: that of the set-up ``model`` or of the fit result /
+    ``(model, params)`` pair, else ``"cab"``. The old ``"macro"`` (either macromodel) is read
+    as the macromodel of the set-up (or of a parameter dict with multipoles), else
+    ``"epl_shear"``, with a deprecation warning."""
+    if method is not None and not isinstance(method, str):
+        raise TypeError(f"method must be one of {METHODS} or None, got "
+                        f"{type(method).__name__}")
+    params, model = _unpack(params, model)
+    if method is None:
+        return "cab" if model is None else method_of(model)
+    if method == "macro":
+        if isinstance(model, MacroModel):
+            new = method_of(model)
+        elif isinstance(params, Mapping) and "multipole_1" in params:
+            new = "epl_shear_multipoles"
+        else:
+            new = "epl_shear"
+        deprecated("macro", new, "method", stacklevel=stacklevel + 1)
+        return new
+    return method_name(method, METHODS, stacklevel=stacklevel + 1)
+
+
+def _setup_and_params(mock, params, method, model):
+    """``(set-up, params)`` of a forecast by ``method`` (a name of :data:`METHODS`)."""
+    params, model = _unpack(params, model)
+    multi = method == "epl_shear_multipoles"
     if isinstance(params, str):
         if params != "truth" or mock is None:
             raise ValueError(f"params must be a parameter dict, a (model, dict) pair, a "
@@ -408,7 +445,6 @@ def _setup_and_params(mock, params, method, model):
             cab, params = cab_init(mock, "truth")
             model = cab if model is None else model
         else:
-            multi = model.multipoles if isinstance(model, MacroModel) else False
             params = macro_params(t.lens_params, _truth_source(mock), t.x_images, t.y_images,
                                   multipoles=multi)
             comps = lens_light_components(mock)  # a mock made with lens light: model it
@@ -419,8 +455,8 @@ def _setup_and_params(mock, params, method, model):
     if not isinstance(params, Mapping):
         raise TypeError(f"params must be a parameter dict, got {type(params).__name__}")
     if model is None:
-        if method == "macro":
-            model = MacroModel(multipoles="multipole_1" in params)
+        if method != "cab":
+            model = MacroModel(multipoles=multi)
         elif mock is not None:
             # alpha0_k = theta_k - beta_q: beta_q fixed at the mock's true source position
             model = CABModel.from_signs(params["lambda_rad"], params["lambda_tan"],
@@ -428,10 +464,11 @@ def _setup_and_params(mock, params, method, model):
         else:
             raise ValueError("a CAB forecast on hand-built data needs model=CABModel(...) "
                              "(its quasar_source fixes the shifts alpha0)")
-    want = CABModel if method == "cab" else MacroModel
-    if not isinstance(model, want):
-        raise ValueError(f"method={method!r} needs a {want.__name__}, got "
-                         f"{type(model).__name__}")
+    if method_of(model) != method:
+        want = "CABModel" if method == "cab" else f"MacroModel(multipoles={multi})"
+        raise ValueError(f"method={method!r} needs a {want}, got {type(model).__name__}"
+                         + (f"(multipoles={model.multipoles})"
+                            if isinstance(model, MacroModel) else ""))
     params = {k: jnp.asarray(v, jnp.float64) for k, v in params.items()}
     model.space.validate(params)
     return model, params
@@ -454,6 +491,18 @@ def _prior_diagonal(priors, space: ParameterSpace) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------ entry point
+def _check_options(priors, profile_linear, cab_gauge, cond_max) -> None:
+    """``TypeError`` for options of :func:`fisher_forecast` of the wrong type."""
+    if priors is not None and not isinstance(priors, Mapping):
+        raise TypeError(f"priors must be a dict {{name: sigma}} or None, got "
+                        f"{type(priors).__name__}")
+    for name, v in (("profile_linear", profile_linear), ("cab_gauge", cab_gauge)):
+        if not isinstance(v, bool | np.bool_):
+            raise TypeError(f"{name} must be True or False, got {v!r}")
+    if isinstance(cond_max, bool) or not isinstance(cond_max, numbers.Real):
+        raise TypeError(f"cond_max must be a number, got {type(cond_max).__name__}")
+
+
 def _positions(positions, setup) -> ImagePositions | None:
     if isinstance(positions, str):
         if positions != "auto":
@@ -462,15 +511,15 @@ def _positions(positions, setup) -> ImagePositions | None:
         # as the fits: fit_macromodel has the image-position term (4 mas), fit_cab none
         return ImagePositions() if isinstance(setup, MacroModel) else None
     if positions is not None and not isinstance(positions, ImagePositions):
-        raise ValueError(f"positions must be 'auto', None or an ImagePositions, got "
-                         f"{type(positions).__name__}")
+        raise TypeError(f"positions must be 'auto', None or an ImagePositions, got "
+                        f"{type(positions).__name__}")
     return positions
 
 
 def fisher_forecast(
     mock_or_data,
     params="truth",
-    method: str = "cab",
+    method: str | None = None,
     *,
     model: CABModel | MacroModel | None = None,
     profile_linear: bool = True,
@@ -488,21 +537,25 @@ def fisher_forecast(
     :class:`~jaxcab.fit.results.CABResult` (its sampled realisation, else the first converged
     one), or
     ``"truth"`` (Mock only: the true lens and source, for CAB the CAB quantities of the
-    true lens as :func:`~jaxcab.fit.results.cab_init`). ``method``: ``"cab"`` or
-    ``"macro"``; ``model``: the set-up (default: a ``MacroModel`` with multipoles iff the
-    dict has them; a ``CABModel`` with the signs of the params and ``quasar_source`` the
-    mock's true source position). ``profile_linear``: profile the linear amplitudes out
-    (default) or keep them as parameters. ``priors``: ``{name: sigma}`` Gaussian priors
-    (constrained units; scalar or the parameter's shape). ``cab_gauge``: fix the CAB's exact
-    scaling degeneracy (module docstring; ignored for the macromodel). ``positions``: the
+    true lens as :func:`~jaxcab.fit.results.cab_init`). ``method``: ``"cab"``,
+    ``"epl_shear"`` or ``"epl_shear_multipoles"`` (:mod:`jaxcab.vocabulary`), or None (the
+    default): the set-up's of ``model`` or of a fit result / pair, else ``"cab"``; ``model``:
+    the set-up (default: the ``MacroModel`` of the method; a ``CABModel`` with the signs of
+    the params and ``quasar_source`` the mock's true source position). ``profile_linear``:
+    profile the linear amplitudes out (default) or keep them as parameters. ``priors``:
+    ``{name: sigma}`` Gaussian priors (constrained units; scalar or the parameter's shape).
+    ``cab_gauge``: fix the CAB's exact scaling degeneracy (module docstring; ignored for the
+    macromodel). ``positions``: the
     image-position term (:class:`~jaxcab.likelihood.positions.ImagePositions`), None, or
     ``"auto"``: as the fits (the macromodel's 4 mas term of :func:`~jaxcab.fit_macromodel`;
     none for CAB, as :func:`~jaxcab.fit_cab`). ``cond_max``: see :func:`invert_fisher`.
     The amplitudes are solved against the data at ``params``. The derivatives are one
     compiled call, :func:`fisher_information`, reused across calls at the same shapes.
+    ``TypeError`` for arguments of the wrong type; the old method ``"macro"`` is read as the
+    macromodel of the set-up, with a deprecation warning.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    method = resolve_method(method, params, model, stacklevel=2)
+    _check_options(priors, profile_linear, cab_gauge, cond_max)
     mock, problem, data = _problem_and_data(mock_or_data)
     setup, params = _setup_and_params(mock, params, method, model)
     positions = _positions(positions, setup)

@@ -35,12 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxcab.fit.fisher import (
-    METHODS,
-    Forecast,
-    _setup_and_params,
-    fisher_forecast,
-)
+from jaxcab.fit.fisher import Forecast, _setup_and_params, fisher_forecast, resolve_method
 from jaxcab.likelihood.problem import make_data, problem_for
 from jaxcab.mocks.information import (
     amplitude_for_p_min,
@@ -82,11 +77,6 @@ class ScanResult:
         if axis not in ("value", "snr_arc", "p_min"):
             raise ValueError(f"axis must be 'value', 'snr_arc' or 'p_min', got {axis!r}")
         return {"value": self.values, "snr_arc": self.snr_arc, "p_min": self.p_min}[axis]
-
-
-def _check_method(method):
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
 
 
 def _arcs(mock, scale: float = 1.0):
@@ -169,7 +159,7 @@ def scan_brightness(
     light times each of ``scales`` (> 0), or scaled to each target ``p_min``; exactly one
     of the two. ``forecast_kw`` go to :func:`~jaxcab.fit.fisher.fisher_forecast`. One
     compile for the whole scan. ``values`` of the result: the factors."""
-    _check_method(method)
+    method = resolve_method(method, "truth", forecast_kw.get("model"), stacklevel=2)
     if (scales is None) == (p_min is None):
         raise ValueError("give exactly one of scales and p_min")
     if p_min is not None:
@@ -210,7 +200,7 @@ def scan_setting(
     make_mock tuned it); ``amplitude``: the host amplitude to hold instead of the first
     mock's (``mock.truth.source.amp``, e.g. to merge scans). ``forecast_kw`` go to
     :func:`~jaxcab.fit.fisher.fisher_forecast`."""
-    _check_method(method)
+    method = resolve_method(method, "truth", stacklevel=2)
     if name not in MOCK_SETTINGS + MODEL_SETTINGS:
         raise ValueError(f"name must be one of {MOCK_SETTINGS + MODEL_SETTINGS}, got {name!r}")
     if hold not in HOLDS:

@@ -21,18 +21,20 @@ from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.global_search import check_image_positions, search_starts
 from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, minimise
 from jaxcab.fit.results import FitResult
-from jaxcab.fit.sample import sample_posterior
+from jaxcab.fit.sample import NUTSOptions, sample_posterior
 from jaxcab.fit.setups import CABModel, MacroModel, lens_light_params, macro_params
 from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
 from jaxcab.fit.uncertainty import macro_laplace
 from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
 from jaxcab.stats import log_flux_ratios
+from jaxcab.vocabulary import MACRO_INITS, MACRO_METHODS, macro_init_name, method_name
 
-MODELS = ("epl_shear", "epl_shear_multipoles")
+#: the set-ups of ``fit_macromodel(model=...)`` (:data:`jaxcab.vocabulary.MACRO_METHODS`)
+MODELS = MACRO_METHODS
 #: the factors over which the polish spreads the best start's source scales
 POLISH_SCALE_RANGE = (0.25, 4.0)
 #: the names of ``fit_macromodel(init=...)``'s starts that are not a parameter dict
-INITS = ("generic", "truth")
+INITS = MACRO_INITS
 
 
 def _np(params) -> dict[str, np.ndarray]:
@@ -55,7 +57,7 @@ def fit_macromodel(
     model: str = "epl_shear",
     seed: int = 0,
     *,
-    init: str | dict | None = "generic",
+    init: str | dict = "generic",
     n_starts: int = 8,
     max_steps: int = 500,
     jitter: float = 1.0,
@@ -64,14 +66,15 @@ def fit_macromodel(
     n_candidates: int = 64,
     polish: bool = True,
     sample: bool | str = False,
-    sample_options: dict | None = None,
+    sample_options: NUTSOptions | dict | None = None,
     lens_light="auto",
     n_max: int = 5,
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
 
-    ``init``: ``"generic"`` (or None; the global search of
+    ``model``: ``"epl_shear"`` or ``"epl_shear_multipoles"`` (:mod:`jaxcab.vocabulary`).
+    ``init``: ``"generic"`` (the global search of
     :mod:`jaxcab.fit.global_search`: ``n_candidates`` SIE + shear lenses fitted to the
     measured image positions, the distinct ones ranked by the full loss, the best
     ``n_starts`` of them with the source scales spread),
@@ -85,7 +88,8 @@ def fit_macromodel(
     kept. ``image_positions``: the measured ``(x, y)`` of the four
     images (arcsec; default the mock's): they seed the point sources and the search.
     ``sigma_astro``: rms of the image-position term (arcsec). ``sample``: NUTS from the
-    best fit (:func:`~jaxcab.fit.sample.sample_posterior`, options ``sample_options``) fills
+    best fit (:func:`~jaxcab.fit.sample.sample_posterior`, options ``sample_options``: a
+    :class:`~jaxcab.fit.sample.NUTSOptions` or a dict of its fields) fills
     ``covariance``, ``sigma``, ``sigma_std``, ``posterior``; ``sample="laplace"``: the same
     three from the Fisher covariance at the best fit (no draws; where it cannot be inverted
     they stay None and ``search["laplace_error"]`` says why). ``lens_light``: the deflector's
@@ -93,9 +97,16 @@ def fit_macromodel(
     :func:`lens_light_components`; default ``"auto"``: modelled on a mock made with it, its
     true shapes as the initial guess for every ``init``). ``n_max``: the shapelet order of
     the source (the paper's 5). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
+    ``TypeError`` for arguments of the wrong type (``init=None``, the old spelling of
+    ``"generic"``, is read with a deprecation warning).
     """
-    if model not in MODELS:
-        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    model = method_name(model, MODELS, what="model", stacklevel=2)
+    if init is None:
+        init = macro_init_name(init, what="init", stacklevel=2)
+    if not isinstance(sample, bool | str):
+        raise TypeError(f"sample must be False, True (NUTS) or 'laplace', got "
+                        f"{type(sample).__name__}")
+    nuts_options = NUTSOptions.of(sample_options, what="sample_options")
     inp = fit_inputs(mock_or_data)
     mock, problem, data = inp.source, inp.problem, inp.data
     setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max)
@@ -110,7 +121,7 @@ def fit_macromodel(
     info, u_starts = None, None
     if sample not in (False, True, "laplace"):
         raise ValueError(f"sample must be False, True (NUTS) or 'laplace', got {sample!r}")
-    if init is None or (isinstance(init, str) and init == "generic"):
+    if isinstance(init, str) and init == "generic":
         params0, u_starts, info = search_starts(
             setup, problem, data, positions, x_obs, y_obs, n_starts=n_starts,
             n_candidates=n_candidates, seed=seed,
@@ -161,7 +172,7 @@ def fit_macromodel(
                 **search, "laplace_error": f"{type(err).__name__}: {err}"})
         return dataclasses.replace(result, covariance=cov, sigma=sigma, sigma_std=std)
     post = sample_posterior(setup, problem, data, result.params, positions=positions,
-                            **_sample_kwargs(setup, params0, seed, sample_options))
+                            **_sample_kwargs(setup, params0, seed, nuts_options))
     return dataclasses.replace(result, covariance=post.covariance, sigma=post.half_width_50,
                                sigma_std=post.std, posterior=post)
 
@@ -172,20 +183,21 @@ def _better(a: Optimisation, b: Optimisation) -> bool:
     return bool(np.isfinite(la) and (la < lb or not np.isfinite(lb)))
 
 
-def _sample_kwargs(setup, params0, seed, sample_options):
-    """The sampler's keywords: a key from ``seed``, the regulariser's centre ``u_ref``, then
-    ``sample_options`` (the sampler's own defaults: prior_width 1, the preconditioner from
-    the Hessian at the best fit, profiled amplitudes).
+def _sample_kwargs(setup, params0, seed, sample_options) -> dict[str, Any]:
+    """The keywords of :func:`~jaxcab.fit.sample.sample_posterior`: a key from ``seed``, the
+    regulariser's centre ``u_ref`` and ``options``, the :class:`NUTSOptions` of
+    ``sample_options`` (one, a dict of its fields or None: the sampler's own defaults,
+    prior_width 1, profiled amplitudes; the preconditioner from the Hessian at the best fit).
 
     ``u_ref``: for CAB the optimiser's (the init, which fixes the flat mass-sheet-like
     direction the same way as the fit); for the macromodel the best fit itself -- its guess
     may be far from the optimum (the global search starts from the image positions alone),
     and a width-1 Gaussian around it would pull the posterior off the likelihood's mode.
     (Why these defaults: ``examples/results/README.md`` §12.)"""
-    kw = dict(key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
+    kw: dict[str, Any] = dict(key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
     if isinstance(setup, CABModel):
         kw["u_ref"] = setup.space.to_unconstrained(params0)
-    kw.update(sample_options or {})
+    kw["options"] = NUTSOptions.of(sample_options, what="sample_options")
     return kw
 
 

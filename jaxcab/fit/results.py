@@ -15,6 +15,13 @@ from jaxcab.fit.setups import CABModel, MacroModel
 from jaxcab.stats import DEFAULT_PCC, DEFAULT_SIGMA_S, systematic_covariance_matrix
 
 
+def method_of(setup: CABModel | MacroModel) -> str:
+    """The method name (:mod:`jaxcab.vocabulary`) of a fit set-up."""
+    if isinstance(setup, CABModel):
+        return "cab"
+    return "epl_shear_multipoles" if setup.multipoles else "epl_shear"
+
+
 class NotConvergedError(ValueError):
     """A step that needs a converged fit found none (e.g. sampling after ``fit_cab`` where no
     realisation converged)."""
@@ -59,6 +66,11 @@ class FitResult:
     posterior: Posterior | None = None
     search: dict | None = None
     grad_norm: float | None = None
+
+    @property
+    def method(self) -> str:
+        """``"epl_shear"`` or ``"epl_shear_multipoles"`` (:mod:`jaxcab.vocabulary`)."""
+        return method_of(self.model)
 
     @property
     def lens(self):
@@ -110,6 +122,11 @@ class CABResult:
     sampled_realization: int | None = None
     excluded_pixels: int = 0
     grad_norm: np.ndarray | None = None
+
+    @property
+    def method(self) -> str:
+        """``"cab"`` (:mod:`jaxcab.vocabulary`)."""
+        return "cab"
 
     @property
     def converged_all(self) -> bool:

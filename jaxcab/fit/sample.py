@@ -48,8 +48,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import numbers
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
 import blackjax
@@ -59,6 +60,7 @@ import numpy as np
 from blackjax.diagnostics import effective_sample_size, potential_scale_reduction
 from jaxtyping import Array, Float
 
+from jaxcab._checks import is_int
 from jaxcab.fit.optimise import fd_hessian_of, whitening
 from jaxcab.fit.setups import AbstractSetup
 from jaxcab.likelihood.imaging import log_likelihood
@@ -209,6 +211,75 @@ def split_diagnostics(x: Float[np.ndarray, "n ..."]) -> tuple[np.ndarray, np.nda
 
 
 # -------------------------------------------------------------------------- entry point
+_INT_FIELDS = (("num_warmup", 1), ("num_samples", 2), ("chunk_size", 1), ("max_num_doublings", 1))
+_POSITIVE_FIELDS = ("initial_step_size", "prior_width", "hessian_step")
+
+
+@dataclasses.dataclass(frozen=True)
+class NUTSOptions:
+    """The sampler configuration of :func:`sample_posterior`: ``num_warmup`` (>= 1) window
+    adaptation steps, then ``num_samples`` (>= 2) draws in compiled chunks of ``chunk_size``;
+    ``max_num_doublings`` of a NUTS trajectory; ``initial_step_size`` and
+    ``target_acceptance_rate`` (in (0, 1)) of the adaptation (:func:`run_nuts`);
+    ``prior_width`` of the weak regulariser in ``u`` (module docstring); ``marginalize``: the
+    amplitudes integrated out instead of profiled; ``hessian_step`` (in ``u``) of the
+    preconditioner's finite differences; ``progress``: print a line per chunk. ``TypeError``
+    for a field of the wrong type, ``ValueError`` for one out of range."""
+
+    num_warmup: int = 300
+    num_samples: int = 500
+    chunk_size: int = 100
+    max_num_doublings: int = 8
+    initial_step_size: float = 0.5
+    target_acceptance_rate: float = 0.8
+    prior_width: float = 1.0
+    marginalize: bool = False
+    hessian_step: float = 1e-4
+    progress: bool = True
+
+    def __post_init__(self):
+        for name, lo in _INT_FIELDS:
+            v = getattr(self, name)
+            if not is_int(v):
+                raise TypeError(f"NUTSOptions.{name} must be an integer, got "
+                                f"{type(v).__name__} {v!r}")
+            if v < lo:
+                raise ValueError(f"NUTSOptions.{name} must be >= {lo}, got {v}")
+        for name in (*_POSITIVE_FIELDS, "target_acceptance_rate"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise TypeError(f"NUTSOptions.{name} must be a real number, got "
+                                f"{type(v).__name__} {v!r}")
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"NUTSOptions.{name} must be finite and > 0, got {v!r}")
+        if not self.target_acceptance_rate < 1:
+            raise ValueError(f"NUTSOptions.target_acceptance_rate must be < 1, got "
+                             f"{self.target_acceptance_rate!r}")
+        for name in ("marginalize", "progress"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise TypeError(f"NUTSOptions.{name} must be True or False, got "
+                                f"{getattr(self, name)!r}")
+
+    @classmethod
+    def of(cls, options, *, what: str = "options") -> NUTSOptions:
+        """``options`` as a :class:`NUTSOptions`: one as given, a mapping of its fields (a
+        campaign spec's ``sample_options`` table), or None (the defaults). ``TypeError`` for
+        anything else and for a mapping with other keys."""
+        if options is None:
+            return cls()
+        if isinstance(options, cls):
+            return options
+        if isinstance(options, Mapping):
+            bad = sorted(set(options) - {f.name for f in dataclasses.fields(cls)})
+            if bad:
+                raise TypeError(f"{what}: unknown NUTS option(s) {bad}; the options are the "
+                                f"fields of NUTSOptions: "
+                                f"{[f.name for f in dataclasses.fields(cls)]}")
+            return cls(**options)
+        raise TypeError(f"{what} must be a NUTSOptions, a dict of its fields or None, got "
+                        f"{type(options).__name__}")
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Posterior:
     """NUTS draws of a fit set-up's posterior (one chain).
@@ -262,40 +333,46 @@ class Posterior:
 
 
 def sample_posterior(model, problem: CutoutProblem, data: CutoutData, params_best, *,
-                     key=None, positions: ImagePositions | None = None,
-                     num_warmup: int = 300, num_samples: int = 500, chunk_size: int = 100,
-                     max_num_doublings: int = 8, prior_width: float = 1.0, u_ref=None,
-                     log_prior: Callable | None = None, marginalize: bool = False,
-                     whiten=None, hessian_step: float = 1e-4,
-                     progress: bool = True) -> Posterior:
+                     key=None, positions: ImagePositions | None = None, u_ref=None,
+                     log_prior: Callable | None = None, whiten=None,
+                     options: NUTSOptions | None = None, **option_fields) -> Posterior:
     """NUTS on the posterior of ``model`` (a :class:`MacroModel` or :class:`CABModel`) given
     one data set, started at the best fit ``params_best`` (constrained dict).
 
-    ``positions``: the image-position term (as in the fit); ``prior_width``, ``u_ref``: the
-    weak regulariser (default ``u_ref`` = the best fit; pass the optimiser's to match its
-    loss exactly); ``log_prior``: a function of the constrained parameters; ``marginalize``:
-    see the module docstring. ``whiten``: ``(T, T_inv)`` preconditioner, default from the
-    Hessian of ``-log p`` at the best fit (central differences of its gradient with step
-    ``hessian_step`` in ``u``: 2 d gradient calls). See :func:`run_nuts` for the sampler
-    options. Returns a :class:`Posterior`.
+    ``positions``: the image-position term (as in the fit); ``u_ref``: the centre of the
+    weak regulariser (default the best fit; pass the optimiser's to match its loss exactly);
+    ``log_prior``: a function of the constrained parameters. ``whiten``: ``(T, T_inv)``
+    preconditioner, default from the Hessian of ``-log p`` at the best fit (central
+    differences of its gradient: 2 d gradient calls). ``options``: a :class:`NUTSOptions`,
+    or its fields as keywords (``num_warmup``, ``num_samples``, ``prior_width``, ...; with
+    ``options`` they replace its fields). Returns a :class:`Posterior`.
     """
+    if options is None:
+        options = NUTSOptions(**option_fields)
+    elif not isinstance(options, NUTSOptions):
+        raise TypeError(f"options must be a NUTSOptions, got {type(options).__name__}")
+    elif option_fields:
+        options = dataclasses.replace(options, **option_fields)
     key = jax.random.PRNGKey(0) if key is None else key
     space = model.space
     u_best = space.to_unconstrained(params_best)
     u_ref = u_best if u_ref is None else jnp.asarray(u_ref, jnp.float64)
-    logp_u = log_density(model, problem, data, positions=positions, prior_width=prior_width,
-                         u_ref=u_ref, log_prior=log_prior, marginalize=marginalize)
+    logp_u = log_density(model, problem, data, positions=positions,
+                         prior_width=options.prior_width, u_ref=u_ref, log_prior=log_prior,
+                         marginalize=options.marginalize)
     if whiten is None:
         grad = jax.jit(jax.grad(lambda u: -logp_u(u)))
-        whiten = whitening(fd_hessian_of(grad, u_best, hessian_step), prior_width)
+        whiten = whitening(fd_hessian_of(grad, u_best, options.hessian_step), options.prior_width)
     t_mat = jnp.asarray(whiten[0], jnp.float64)
 
     def logp_z(z):  # log |det T| is a constant: left out
         return logp_u(u_best + t_mat @ z)
 
     chain, parameters, times = run_nuts(
-        logp_z, key, jnp.zeros(space.size), num_warmup=num_warmup, num_samples=num_samples,
-        chunk_size=chunk_size, max_num_doublings=max_num_doublings, progress=progress)
+        logp_z, key, jnp.zeros(space.size), num_warmup=options.num_warmup,
+        num_samples=options.num_samples, chunk_size=options.chunk_size,
+        max_num_doublings=options.max_num_doublings, initial_step_size=options.initial_step_size,
+        target_acceptance_rate=options.target_acceptance_rate, progress=options.progress)
     u = np.asarray(u_best)[None] + chain.position @ np.asarray(t_mat).T
     params = jax.vmap(space.to_constrained)(jnp.asarray(u))
     mu = np.asarray(jax.jit(jax.vmap(model.magnifications))(params))

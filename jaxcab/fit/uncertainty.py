@@ -33,7 +33,7 @@ def macro_laplace(source, result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ``source``: a Mock's noiseless model, an Observation's data): ``sigma`` = the half-width
     of the central 50% interval of that Gaussian (0.6745 std, the paper's macromodel
     convention). ``ValueError`` where the Fisher matrix cannot be inverted."""
-    cov = np.asarray(fisher_forecast(source, result, "macro").log_flux_ratio_covariance)
+    cov = np.asarray(fisher_forecast(source, result).log_flux_ratio_covariance)
     std = np.sqrt(np.diag(cov))
     return cov, HALF_WIDTH_50 * std, std
 

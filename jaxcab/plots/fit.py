@@ -19,6 +19,7 @@ from jaxcab.lensing import CurvedArcQuantities, curved_arc_quantities, magnifica
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.problem import make_data, problem_for
 from jaxcab.plots.lens import draw_cab_arcs
+from jaxcab.vocabulary import METHOD_LABELS
 
 #: the :class:`FitView` array fields, in storage order
 VIEW_ARRAYS = ("data", "model", "residual", "mask", "extents", "log_mu_fit", "log_mu_true",
@@ -114,14 +115,13 @@ def fit_view(mock, result: FitResult | CABResult, *, image=None, realization: in
         if not 0 <= realization < n_s:
             raise ValueError(f"realization must be in [0, {n_s}), got {realization}")
         params = {k: jnp.asarray(v[realization]) for k, v in result.params.items()}
-        label = method or "CAB"
+        label = method or METHOD_LABELS[result.method]
         lenses = result.model.lens(params)
         log_mu_fit = np.stack([_log_mu(lenses[k], gx[k], gy[k]) for k in range(n_cut)])
         cab_fit = np.stack([np.asarray(params[n]) for n in CurvedArcQuantities._fields])
     elif isinstance(result, FitResult):
         params = {k: jnp.asarray(v) for k, v in result.params.items()}
-        label = method or ("EPL + shear + multipoles" if result.model.multipoles
-                           else "EPL + shear")
+        label = method or METHOD_LABELS[result.method]
         lens = result.model.lens(params)
         log_mu_fit = _log_mu(lens, gx, gy)
         c0 = np.asarray(params["center_lens"])
