@@ -10,7 +10,7 @@ Set-up (paper §3.1-3.2): ``make_mock("baseline", "cross", p_min, seed)`` at the
 (200 x 200 frame at 0.05"/pix, theta_E = 3", 40 x 40 cutouts, real AEGIS host, supersampling
 3; ``--mock`` caches it as npz); the CAB set-up (four CurvedArcSIE, shared Sérsic + n_max = 5
 shapelets source, free point sources), initialised from the truth (``--init truth``) or from
-an EPL + shear fit (``--init macro``: that fit is timed too), then ``fit_cab``: the N_s noise
+an EPL + shear fit (``--init epl_shear``: that fit is timed too), then ``fit_cab``: the N_s noise
 realisations fitted by BFGS in one compiled call (a ``lax.map`` over them, ``--batch-size``
 vmapped together per iteration: default that of ``jaxcab.fit.optimise.default_batch_size``,
 1 on CPU; 0 vmaps all 30).
@@ -212,7 +212,7 @@ def run_lenstronomy(args, mock, images, res, t_jax_eval: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n-real", type=int, default=30)
-    ap.add_argument("--init", choices=("truth", "macro"), default="truth")
+    ap.add_argument("--init", choices=("truth", "epl_shear"), default="truth")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-steps", type=int, default=300)
     ap.add_argument("--p-min", type=float, default=700.0)
@@ -238,7 +238,7 @@ def main() -> None:
           f"supersampling {mock.supersampling}")
 
     init = "truth"
-    if args.init == "macro":
+    if args.init == "epl_shear":
         macro = fit_macromodel(mock, init="truth", n_starts=4, max_steps=args.max_steps,
                                seed=args.seed)
         print(f"macromodel fit: compile {macro.compile_s:.1f} s, run {macro.run_s:.1f} s, "

@@ -1,11 +1,11 @@
 """The cutout likelihood at supersampling s, value and value+grad, for several ray-shooting
 block sizes of the design matrix (``jaxcab.likelihood.design.BLOCK_POINTS``), same run.
 
-    .venv/bin/python benchmarks/bench_design_blocks.py [--s 3] [--lens cab|macro]
+    .venv/bin/python benchmarks/bench_design_blocks.py [--s 3] [--lens cab|epl_shear]
         [--blocks 4096,16384,100000000]
 
 Set-up of ``bench_likelihood.py`` (200 x 200 frame, four 40 x 40 cutouts, Sérsic + n_max 5
-shapelets, 4 point sources); ``--lens cab``: four CurvedArcSIE (PerCutout), ``macro``: the
+shapelets, 4 point sources); ``--lens cab``: four CurvedArcSIE (PerCutout), ``epl_shear``: the
 EPL + shear shared by the cutouts. The blocks are those of the ray shooting
 (``ray_shoot_cutouts``); a block size above the sub-pixels of a cutout is one block a cutout.
 Prints median times (ms), compile seconds, log L.
@@ -32,7 +32,7 @@ from jaxcab.likelihood.simulate import simulate_image
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--s", type=int, default=3)
-    p.add_argument("--lens", choices=("cab", "macro"), default="cab")
+    p.add_argument("--lens", choices=("cab", "epl_shear"), default="cab")
     p.add_argument("--blocks", default="4096,16384,100000000")
     a = p.parse_args()
     path = Path(__file__).with_name("bench_likelihood.py")

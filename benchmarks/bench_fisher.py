@@ -35,7 +35,8 @@ def main() -> None:
     ap.add_argument("--supersampling", type=int, default=3)
     ap.add_argument("--source", choices=("real", "sersic"), default="real")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--method", nargs="+", choices=("cab", "macro"), default=["cab", "macro"])
+    ap.add_argument("--method", nargs="+", choices=("cab", "epl_shear", "epl_shear_multipoles"),
+                    default=["cab", "epl_shear"])
     args = ap.parse_args()
     print(f"jax {jax.__version__}, devices {jax.devices()}, cpus {os.cpu_count()}, "
           f"load average {os.getloadavg()}")

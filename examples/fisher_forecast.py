@@ -27,7 +27,8 @@ from jaxcab.mocks import make_mock
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--method", default="cab", choices=["cab", "macro"])
+    ap.add_argument("--method", default="cab", choices=["cab", "epl_shear",
+                                                        "epl_shear_multipoles"])
     ap.add_argument("--source", default="sersic", choices=["sersic", "real"])
     ap.add_argument("--p-min", type=float, default=900.0)
     ap.add_argument("--seed", type=int, default=1)

@@ -37,7 +37,7 @@ import numpy as np
 
 import jaxcab
 from jaxcab import fisher_forecast
-from jaxcab.fit import MacroModel
+from jaxcab.fit import MacroModel, NUTSOptions
 from jaxcab.fit._init import _truth_source
 from jaxcab.fit.fisher import TRACE_COUNT
 from jaxcab.fit.optimise import minimise
@@ -80,7 +80,7 @@ def main():
     ap.add_argument("--num-samples", type=int, default=600)
     ap.add_argument("--p-min", type=float, default=1e4)
     ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--only", choices=["cab", "macro"], default=None)
+    ap.add_argument("--only", choices=["cab", "epl_shear"], default=None)
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--no-nuts", action="store_true", help="skip the NUTS stages")
     ap.add_argument("--atol", type=float, default=1e-5,
@@ -98,7 +98,7 @@ def main():
     problem = make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
     n = args.n_realizations
     images = np.asarray(mock.noise_realizations(n, jax.random.PRNGKey(args.seed + 100)))
-    nuts_opts = dict(num_warmup=args.num_warmup, num_samples=args.num_samples, progress=True)
+    nuts_opts = NUTSOptions(num_warmup=args.num_warmup, num_samples=args.num_samples)
 
     if args.only in (None, "cab"):
         def cab_fisher_truth():
@@ -123,14 +123,14 @@ def main():
 
         _stage(store, path, "cab_fits", cab_fits)
 
-    if args.only in (None, "macro"):
+    if args.only in (None, "epl_shear"):  # the stages stored under "macro_*"
         setup = MacroModel()
         t = mock.truth
         truth = macro_params(t.lens_params, _truth_source(mock), t.x_images, t.y_images,
                              multipoles=False)
 
         def macro_fisher_truth():
-            fc = fisher_forecast(mock, "truth", "macro")
+            fc = fisher_forecast(mock, "truth", "epl_shear")
             return {"sigma": _arr(fc.sigma), "sigma_fit_scatter": _arr(fc.sigma_fit_scatter)}
 
         _stage(store, path, "macro_fisher_truth", macro_fisher_truth)
@@ -156,7 +156,7 @@ def main():
             r = jaxcab.fit_macromodel(mock, init="truth", sample=True, n_starts=1,
                                       sample_options=nuts_opts, seed=args.seed)
             data = make_data(problem, mock.data, mock.noise)
-            fc = fisher_forecast((problem, data), r, "macro")
+            fc = fisher_forecast((problem, data), r, "epl_shear")
             post = r.posterior
             return {"nuts_std": _arr(post.std), "nuts_ess": _arr(post.ess_F),
                     "nuts_divergent": post.n_divergent, "fisher_best": _arr(fc.sigma),

@@ -230,7 +230,8 @@ def prediction(result) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def table_rows(mock: Mock, method: str, result, *, sigma_meas: float = SIGMA_MEAS) -> list[Row]:
-    """The six rows of one fit of ``mock``."""
+    """The six rows of one fit of ``mock`` by ``method`` (:data:`METHODS`)."""
+    method = method_name(method, stacklevel=2)
     pred, cov = prediction(result)
     cov0 = np.zeros((6, 6)) if cov is None else cov
     t = mock.truth

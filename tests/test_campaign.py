@@ -4,10 +4,12 @@ worker, an interrupted run and its resume), a real 2-worker campaign on tiny moc
 The failure-injection tests use a cheap task function (no JAX) so that they test the runner,
 not the fits; the real campaign uses the preamble's tiny mock and a few optimiser steps."""
 
+import csv
 import functools
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 
 import cloudpickle
@@ -25,6 +27,7 @@ from jaxcab.campaign.report import (
     write_report,
 )
 from jaxcab.stats import systematic_covariance
+from jaxcab.vocabulary import JaxcabDeprecationWarning
 
 cloudpickle.register_pickle_by_value(__import__(__name__))
 
@@ -82,6 +85,12 @@ def test_spec_ids_are_deterministic_and_follow_the_options():
     (('name = "tiny"', 'name = "a b"'), "name must be"),
     (("macro_starts = 1", 'macro_starts = 1\nsample = "nuts"'), "fit.sample must be"),
     (("macro_starts = 1", 'macro_starts = 1\ncab_exclude = "all"'), "fit.cab_exclude must be"),
+    (("macro_starts = 1", 'macro_starts = 1\n[fit.sample_options]\nnum_warmup = 0'),
+     r"fit.sample_options: NUTSOptions.num_warmup must be >= 1"),
+    (("macro_starts = 1", 'macro_starts = 1\n[fit.sample_options]\nwarmup = 10'),
+     r"fit.sample_options: .*unknown NUTS option\(s\) \['warmup'\]"),
+    (("macro_starts = 1", 'macro_starts = 1\nsample_options = {num_samples = "500"}'),
+     "NUTSOptions.num_samples must be an integer"),
 ])
 def test_bad_specs_raise(edit, match):
     with pytest.raises(ValueError, match=match):
@@ -282,6 +291,35 @@ def test_true_positive_table_counts_detections_of_the_perturbed_pairs():
     assert (c["mocks_detected_3sigma"], c["mocks_detected_5sigma"]) == (3, 2)
     assert c["mocks_detectable_3sigma"] == 3 and c["mocks_absorbed"] == 1 and c["n_nan"] == 0
     assert (m["mocks_detected_3sigma"], m["mocks_absorbed"]) == (0, 3)
+
+
+def test_old_method_names_in_a_spec_give_the_tasks_of_the_new_ones():
+    new = parse_spec(TINY.format(n=2).replace("macro_starts = 1",
+                                              'macro_starts = 1\ncab_init = "epl_shear"'))
+    old = TINY.format(n=2).replace('methods = ["epl_shear", "cab"]',
+                                   'methods = ["cab", "macro"]\ncab_init = "macro"')
+    with pytest.warns(JaxcabDeprecationWarning) as seen:
+        spec = parse_spec(old)
+    said = [str(w.message) for w in seen]
+    assert any("fit.methods entry 'macro'" in m and "'epl_shear'" in m for m in said), said
+    assert any("fit.cab_init 'macro'" in m for m in said), said
+    assert [t.id for t in spec.tasks] == [t.id for t in new.tasks]
+    assert spec.tasks[0].fit == new.tasks[0].fit
+    assert spec.tasks[0].fit["methods"] == ["epl_shear", "cab"]
+
+
+def test_committed_stores_load_with_their_ids():
+    """The spec.toml of every committed campaign result parses without a deprecation
+    warning (they use today's names) into ids that are those of its results."""
+    root = Path(__file__).resolve().parents[1] / "examples" / "results"
+    specs = sorted(root.glob("*/spec.toml"))
+    assert specs
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", JaxcabDeprecationWarning)
+        for path in specs:
+            tasks = load_spec(path).tasks
+            ids = {r["id"] for r in csv.DictReader((path.parent / "results.csv").open())}
+            assert ids <= {t.id for t in tasks}, path
 
 
 def test_example_specs_parse_into_the_paper_suites():

@@ -13,8 +13,8 @@ def test_flux_ratio_demo_tiny_and_resume(tmp_path):
     cases = (("baseline", "cross", 1),)
     out = run_demo(tmp_path, size="tiny", cases=cases, log=lines.append)
     rows = out["rows"]
-    assert len(rows) == 12 and {r.method for r in rows} == {"macro", "cab"}
-    macro = [r for r in rows if r.method == "macro"]
+    assert len(rows) == 12 and {r.method for r in rows} == {"epl_shear", "cab"}
+    macro = [r for r in rows if r.method == "epl_shear"]
     assert all(r.sigma is not None and np.isfinite(r.delta_f) for r in macro)
     # the tiny CAB fits may not converge: then the demo says so and keeps them without sigma
     cab = [r for r in rows if r.method == "cab"]
@@ -25,8 +25,8 @@ def test_flux_ratio_demo_tiny_and_resume(tmp_path):
     assert any("TRUE lens" in ln for ln in lines)
     assert any(ln.startswith("case") and "deltaF" in ln for ln in lines)
     folder = tmp_path / "baseline"
-    for name in ("mock.npz", "fit_macro.npz", "fit_cab.npz", "fit_macro.png", "fit_cab.png",
-                 "flux_ratio_corner.png", "flux_ratios.txt"):
+    for name in ("mock.npz", "fit_epl_shear.npz", "fit_cab.npz", "fit_epl_shear.png",
+                 "fit_cab.png", "flux_ratio_corner.png", "flux_ratios.txt"):
         assert (folder / name).is_file(), name
     assert (tmp_path / "flux_ratios.txt").read_text().count("\n") == 14
     # resume: nothing refitted, the same table

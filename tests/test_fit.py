@@ -39,6 +39,7 @@ from jaxcab.lensing import magnification
 from jaxcab.likelihood import log_likelihood, make_data, make_problem
 from jaxcab.mocks import make_mock
 from jaxcab.stats import log_flux_ratios
+from jaxcab.vocabulary import JaxcabDeprecationWarning
 
 MAX_STEPS = 300
 
@@ -245,6 +246,22 @@ def test_bad_input(mock):
         cab_init(mock, "macro")
     with pytest.raises(ValueError, match="model"):
         fit_macromodel(mock, model="sie")
+    # wrong types: TypeError (before any compile)
+    with pytest.raises(TypeError, match="init"):
+        cab_init(mock, 3.0)
+    for kw, name in ((dict(model=None), "model"), (dict(sample=1), "sample"),
+                     (dict(sample_options=[("num_samples", 5)]), "sample_options"),
+                     (dict(sample_options={"num_sample": 5}), "num_sample"),
+                     (dict(init=3.0), "init")):
+        with pytest.raises(TypeError, match=name):
+            fit_macromodel(mock, **kw)
+    # the old spellings still work, with a warning (stopped here by the bad sample=)
+    with pytest.warns(JaxcabDeprecationWarning, match="init None.*'generic'"), \
+            pytest.raises(ValueError, match="sample must be"):
+        fit_macromodel(mock, init=None, sample="nuts")
+    with pytest.warns(JaxcabDeprecationWarning, match="'macro_multipoles'.*'epl_shear_multi"), \
+            pytest.raises(ValueError, match="sample must be"):
+        fit_macromodel(mock, "macro_multipoles", sample="nuts")
     setup, params = cab_init(mock, "truth")
     with pytest.raises(ValueError, match="lambda_tan"):
         setup.space.to_unconstrained({**params, "lambda_tan": -params["lambda_tan"]})

@@ -61,7 +61,7 @@ def test_fisher_forecast_models_the_lens_light(mock):
     (and their amplitudes): the forecast flux-ratio errors grow, none is NaN."""
     from jaxcab.fit.fisher import fisher_forecast
 
-    fc = fisher_forecast(mock, "truth", "macro")
+    fc = fisher_forecast(mock, "truth", "epl_shear")
     assert "lens_light_R_sersic[0]" in fc.parameter_names
     assert np.all(np.isfinite(fc.sigma)) and np.all(fc.sigma > 0)
 

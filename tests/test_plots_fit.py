@@ -20,6 +20,7 @@ from jaxcab.plots.corner import FluxRatioSet, plot_flux_ratio_corner
 from jaxcab.plots.fit import FitView, fit_view, plot_fit
 from jaxcab.report import format_rows, load_fit, save_fit, table_rows
 from jaxcab.stats import log_flux_ratios
+from jaxcab.vocabulary import JaxcabDeprecationWarning
 
 matplotlib.use("Agg")
 
@@ -100,9 +101,9 @@ def _assert_same(a, b, name=""):
         assert a == b and type(a) is type(b), (name, a, b)
 
 
-@pytest.mark.parametrize("which", ["macro", "cab"])
+@pytest.mark.parametrize("which", ["epl_shear", "cab"])
 def test_storage_round_trip_is_exact(tmp_path, macro_truth, cab_truth, which):
-    result = macro_truth if which == "macro" else cab_truth
+    result = macro_truth if which == "epl_shear" else cab_truth
     path = save_result(tmp_path / "r.npz", result, extra={"img": np.arange(6.0)},
                        info={"method": which, "n": 3})
     back, extra, info = load_result(path)
@@ -190,7 +191,7 @@ def test_view_round_trip_and_plots(tmp_path, mock, macro_truth, cab_truth):
     fig.savefig(tmp_path / "fit.png")
     sets = [FluxRatioSet("CAB", "r", mean=res.log_flux_ratios, covariance=res.covariance,
                          points=res.per_realization),
-            FluxRatioSet("macro", "k", samples=macro_truth.posterior.log_flux_ratios),
+            FluxRatioSet("EPL + shear", "k", samples=macro_truth.posterior.log_flux_ratios),
             FluxRatioSet("best fit", "b", points=macro_truth.log_flux_ratios[None])]
     fig = plot_flux_ratio_corner(sets, mock.truth.log_flux_ratios,
                                  observed=mock.truth.observed_log_flux_ratios, pairs=(0, 1, 5))
@@ -232,15 +233,17 @@ def test_table_rows_follow_the_paper_definitions(mock, macro_truth, cab_truth):
     # CAB at the truth: the pairs with image 1 are flagged (0.2 / 0.036 > 5), the others not
     assert [r.flag for r in rows] == ["ANOMALY >5", "", "", "ANOMALY >5", "ANOMALY >5", ""]
     # the macromodel's sigma is its 50% half-width
-    m_rows = table_rows(mock, "macro", macro_truth)
+    m_rows = table_rows(mock, "epl_shear", macro_truth)
     np.testing.assert_allclose([r.sigma for r in m_rows], macro_truth.sigma)
     # no sigma: shown as n/a, deltaF with sigma_meas only
     bare = dataclasses.replace(macro_truth, sigma=None, covariance=None, posterior=None)
-    b_rows = table_rows(mock, "macro", bare)
+    b_rows = table_rows(mock, "epl_shear", bare)
     assert b_rows[0].sigma is None
     assert b_rows[0].delta_f == pytest.approx(b_rows[0].d_f / 0.02)
     text = format_rows(b_rows)
     assert "n/a" in text[2] and "EPL + shear" in text[2]
+    with pytest.warns(JaxcabDeprecationWarning, match="'macro'"):
+        assert table_rows(mock, "macro", bare) == b_rows
 
 
 def test_cab_init_signs_survive_storage(tmp_path, cab_truth):

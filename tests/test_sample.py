@@ -208,3 +208,63 @@ def test_cab_nuts_sigma_near_inverse_hessian(cab_setup):
 def test_bad_input_of_the_log_density():
     with pytest.raises(TypeError, match="MacroModel or CABModel"):
         log_density(object(), None, None)
+
+
+# ------------------------------------------------------------------------- NUTSOptions
+def test_nuts_options_are_validated():
+    import dataclasses
+
+    from jaxcab.fit.sample import NUTSOptions
+
+    o = NUTSOptions()
+    assert (o.num_warmup, o.num_samples, o.prior_width, o.progress) == (300, 500, 1.0, True)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.num_warmup = 10
+    for name, bad in (("num_warmup", 1.5), ("num_samples", "500"), ("chunk_size", True),
+                      ("max_num_doublings", None), ("prior_width", "1"),
+                      ("hessian_step", True), ("initial_step_size", [0.5]),
+                      ("target_acceptance_rate", None), ("marginalize", 1),
+                      ("progress", "yes")):
+        with pytest.raises(TypeError, match=f"NUTSOptions.{name}"):
+            NUTSOptions(**{name: bad})
+    for name, bad in (("num_warmup", 0), ("num_samples", 1), ("chunk_size", 0),
+                      ("max_num_doublings", 0), ("prior_width", 0.0),
+                      ("hessian_step", float("nan")), ("initial_step_size", -0.1),
+                      ("target_acceptance_rate", 1.0), ("target_acceptance_rate", 0.0)):
+        with pytest.raises(ValueError, match=f"NUTSOptions.{name}"):
+            NUTSOptions(**{name: bad})
+    assert NUTSOptions(num_warmup=np.int64(5), prior_width=np.float64(2.0)).num_warmup == 5
+    # one door for a fit's sample_options: an object, a table of its fields or None
+    assert NUTSOptions.of(None) == o and NUTSOptions.of(o) is o
+    assert NUTSOptions.of({"num_samples": 20}) == NUTSOptions(num_samples=20)
+    with pytest.raises(TypeError, match=r"unknown NUTS option\(s\) \['warmup'\]"):
+        NUTSOptions.of({"warmup": 20})
+    with pytest.raises(TypeError, match="sample_options must be a NUTSOptions"):
+        NUTSOptions.of([("num_samples", 20)], what="sample_options")
+
+
+def test_sample_posterior_checks_its_options_first():
+    from jaxcab.fit.sample import NUTSOptions, sample_posterior
+
+    # nothing is built before the options are checked (no set-up, problem or data here)
+    with pytest.raises(ValueError, match="num_samples"):
+        sample_posterior(None, None, None, None, num_samples=1)
+    with pytest.raises(TypeError, match="options must be a NUTSOptions"):
+        sample_posterior(None, None, None, None, options={"num_samples": 10})
+    with pytest.raises(TypeError, match="num_warmpu"):
+        sample_posterior(None, None, None, None, num_warmpu=10)
+    with pytest.raises(ValueError, match="chunk_size"):  # fields replace those of options
+        sample_posterior(None, None, None, None, options=NUTSOptions(), chunk_size=0)
+
+
+def test_the_fits_hand_their_sample_options_to_the_sampler_as_one_object():
+    from jaxcab.fit import MacroModel
+    from jaxcab.fit.macro import _sample_kwargs
+    from jaxcab.fit.sample import NUTSOptions
+
+    kw = _sample_kwargs(MacroModel(), {}, 0, {"num_warmup": 7, "progress": False})
+    assert set(kw) == {"key", "options"}  # the macromodel: u_ref = the best fit
+    assert kw["options"] == NUTSOptions(num_warmup=7, progress=False)
+    assert _sample_kwargs(MacroModel(), {}, 0, None)["options"] == NUTSOptions()
+    with pytest.raises(TypeError, match="sample_options"):
+        _sample_kwargs(MacroModel(), {}, 0, {"key": 1})

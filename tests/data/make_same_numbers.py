@@ -72,9 +72,9 @@ def fisher(m) -> dict:
     from jaxcab.fit.fisher import fisher_forecast
 
     out = {}
-    for method in ("cab", "macro"):
+    for key, method in (("cab", "cab"), ("macro", "epl_shear")):  # keys: those recorded
         fc = fisher_forecast(m, "truth", method)
-        out[method] = {"log_flux_ratios": fc.log_flux_ratios.tolist(),
+        out[key] = {"log_flux_ratios": fc.log_flux_ratios.tolist(),
                        "log_flux_ratio_covariance": fc.log_flux_ratio_covariance.tolist()}
     return out
 
