@@ -4,7 +4,7 @@ lenstronomy 1.14.2 particle swarm (PSO) on the same data, model and likelihood.
 For each mock (configurations x seeds; theta_E = 1.5", 90 x 90 pixels, 20-pixel cutouts,
 supersampling 1, the real-galaxy host by default):
 
-- ``jaxcab``: ``fit_macromodel(mock)`` (no init: the global search of
+- ``jaxcab``: ``fit_macromodel(mock)`` (init "generic": the global search of
   :mod:`jaxcab.fit.global_search`, ``--starts`` starts, then the polish);
 - ``truth``: ``fit_macromodel(mock, init="truth")`` (the reference basin);
 - ``pso``: lenstronomy's ``FittingSequence`` with ``["PSO", {n_particles, n_iterations}]``
@@ -163,7 +163,7 @@ def run_one(config: str, seed: int, args) -> dict:
     positions = ImagePositions(SIGMA_ASTRO)
     out = dict(config=config, seed=seed)
     res = {}
-    for name, init in (("jaxcab", None), ("truth", "truth")):
+    for name, init in (("jaxcab", "generic"), ("truth", "truth")):
         t0 = time.perf_counter()
         r = fit_macromodel(mock, init=init, n_starts=args.starts, max_steps=args.max_steps,
                            seed=seed)

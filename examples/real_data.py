@@ -85,9 +85,9 @@ def main():
 
     true = mock.truth.log_flux_ratios
     spread = np.std(cab.per_realization[cab.converged], axis=0)
-    print(f"{'':>5} {'true':>8} {'macro':>8} {'CAB':>8} {'CAB scatter':>12}")
+    print(f"{'':>5} {'true':>8} {'epl_shear':>9} {'CAB':>8} {'CAB scatter':>12}")
     for k, name in enumerate(PAIR_LABELS):
-        print(f"{name:>5} {true[k]:8.4f} {macro.log_flux_ratios[k]:8.4f} "
+        print(f"{name:>5} {true[k]:8.4f} {macro.log_flux_ratios[k]:9.4f} "
               f"{cab.log_flux_ratios[k]:8.4f} {spread[k]:12.4f}")
 
     direct = jaxcab.fit_macromodel(mock, seed=args.seed, lens_light=n_ll)

@@ -47,12 +47,13 @@ def report(lens: str, q, macro, cab, wall: float) -> str:
         f"{d['gamma_ext']:.3f} (start {np.hypot(s['gamma1'], s['gamma2']):.3f}); "
         f"converged {macro.converged}; 2 loss / n_pix = {2 * macro.loss / n_pix:.2f} "
         "(imaging chi2_red plus the position and prior terms)",
-        f"{'':4} {'MIRI':>14} {'macro':>8} {'dF':>6}" + (f" {'CAB':>14} {'dF':>6}" if cab else ""),
+        f"{'':4} {'MIRI':>14} {'epl_shear':>9} {'dF':>6}"
+        + (f" {'CAB':>14} {'dF':>6}" if cab else ""),
     ]
     for k, name in enumerate(PAIR_LABELS):
         fm = float(macro.log_flux_ratios[k])
         dfm = (fm - f_obs[k]) / s_obs[k]
-        row = f"{name:4} {f_obs[k]:7.3f}+-{s_obs[k]:.3f} {fm:8.3f} {dfm:6.1f}"
+        row = f"{name:4} {f_obs[k]:7.3f}+-{s_obs[k]:.3f} {fm:9.3f} {dfm:6.1f}"
         if cab is not None:
             fc = float(np.nanmedian(cab.log_flux_ratios[:, k]))
             sc = float(cab.sigma[k]) if cab.sigma is not None else float(

@@ -162,7 +162,7 @@ class Observation:
         if self._truth is None:
             raise ValueError(
                 "this Observation has no truth (real or hand-built data): init='truth' needs "
-                "a Mock or Observation.from_mock(mock); use init=None or a fit result"
+                "a Mock or Observation.from_mock(mock); use init='generic' or a fit result"
             )
         return self._truth
 
