@@ -56,7 +56,7 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     cab_init="truth",       # "truth" or one of MODELS (init from that macro fit)
     sample=False,           # NUTS for the sigmas (paper); "laplace": CAB with Fisher for
                             # Sigma_MCMC; False: Fisher (macro) / realisation scatter (CAB)
-    sample_options={},      # NUTS options (jaxcab.fit.sample.NUTSOptions fields)
+    sample_options={},
     sigma_s=0.030,          # CAB systematic budget (paper Table sys_uncert, baseline)
     pcc=0.24,               # c² / sigma_s²
     max_retries=1,          # reruns of a task whose worker process died

@@ -106,7 +106,6 @@ from jaxcab.vocabulary import METHODS, deprecated, method_name
 DEFAULT_COND_MAX = 1e12
 
 
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class Forecast:
     """A Fisher forecast (see the module docstring).
