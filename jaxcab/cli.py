@@ -227,8 +227,18 @@ def check_args(args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings():
-        # old spellings (flags, files) are the user's to fix: say so, once each
+        # old spellings (flags, files) are the user's to fix: one line each on stderr
+        # (Python would hide them, or name the argparse line that read the flag)
         warnings.simplefilter("default", JaxcabDeprecationWarning)
+        show = warnings.showwarning
+
+        def say(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, JaxcabDeprecationWarning):
+                print(f"jaxcab: warning: {message}", file=sys.stderr)
+            else:
+                show(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = say
         return _main(argv)
 
 

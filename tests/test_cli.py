@@ -121,9 +121,9 @@ def test_simulate_fit_report(fitted, capsys):
         info = {**info, **{k: "macro" for k in ("method", "cab_init")
                            if info.get(k) == "epl_shear"}}
         save_result(old / name, result, extra=extra, info=info)
-    with pytest.warns(JaxcabDeprecationWarning) as seen:
-        assert main(["report", str(old), "--no-figures"]) == 0
-    said = [str(w.message) for w in seen]
+    capsys.readouterr()
+    assert main(["report", str(old), "--no-figures"]) == 0
+    said = [m for m in capsys.readouterr().err.splitlines() if m.startswith("jaxcab: warning")]
     assert any("'fit_macro.npz'" in m and "'fit_epl_shear.npz'" in m for m in said), said
     assert sum("'macro'" in m for m in said) == 2, said  # the files' method and cab_init
     assert (old / "flux_ratios.txt").read_text() == text
@@ -171,7 +171,7 @@ def test_choices_are_the_library_vocabulary():
     assert set(report.METHOD_LABELS) == set(report.METHOD_COLORS) == set(methods)
 
 
-def test_old_method_names_are_read_with_a_warning(tmp_path):
+def test_old_method_names_are_read_with_a_warning(tmp_path, capsys):
     fit = ["fit", "m.npz", "-o", "d"]
     for old, new in (("macro", "epl_shear"), ("macro_multipoles", "epl_shear_multipoles")):
         with pytest.warns(JaxcabDeprecationWarning, match=f"--method '{old}'.*'{new}'"):
@@ -184,10 +184,14 @@ def test_old_method_names_are_read_with_a_warning(tmp_path):
         "f.npz", "epl_shear")
     with pytest.raises(SystemExit):
         build_parser().parse_args([*fit, "--method", "macro_shear"])
-    # the command line shows them (Python hides library DeprecationWarnings by default)
-    with pytest.warns(JaxcabDeprecationWarning, match="--method 'macro'"):
-        assert main(["fit", str(tmp_path / "none.npz"), "--method", "macro", "-o",
-                     str(tmp_path / "r")]) == 2
+    # the command line says so on stderr (Python hides library DeprecationWarnings)
+    capsys.readouterr()
+    assert main(["fit", str(tmp_path / "none.npz"), "--method", "macro", "-o",
+                 str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == ("jaxcab: warning: --method 'macro' is deprecated and read as "
+                      "'epl_shear': write 'epl_shear'"), err
+    assert "no mock file" in err[1]
 
 
 def test_paths_and_numbers_are_checked_first(tmp_path, capsys):
