@@ -24,6 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcab._atomic import save_figure, write_text_atomic
+from jaxcab.campaign.runner import run_campaign
+from jaxcab.campaign.spec import parse_spec
+from jaxcab.campaign.store import Store
 from jaxcab.fit.certify import Certificate
 from jaxcab.stats import systematic_covariance
 
@@ -166,8 +170,6 @@ class Calibration:
         ax.set_title(f"sigma_s = {self.sigma_s:.3g} on {self.n_used} fits", fontsize=9)
         fig.tight_layout()
         if path is not None:
-            from jaxcab._atomic import save_figure
-
             save_figure(fig, path)
         return fig
 
@@ -278,9 +280,6 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     campaign folder (resumed if it exists; default ``calibrations/<label>``); ``client`` a
     Dask client, else ``n_workers`` local processes. Returns a :class:`Calibration`, also
     written to ``out/calibration.json``."""
-    from jaxcab.campaign.runner import run_campaign
-    from jaxcab.campaign.spec import parse_spec
-    from jaxcab.campaign.store import Store
 
     spec = parse_spec(calibration_spec(
         case, n_mocks, seed, cutout_size=cutout_size, pixel_scale=pixel_scale,
@@ -296,8 +295,6 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
                 "supersampling": supersampling,
                 "n_mocks": n_mocks, "seed": seed}
     cal = calibration_from_results(results, settings)
-    from jaxcab._atomic import write_text_atomic
-
     write_text_atomic(out / "calibration.json", json.dumps(cal.summary(), indent=1,
                                                            default=float))
     return cal

@@ -23,6 +23,7 @@ import numpy as np
 import optimistix as optx
 
 from jaxcab.fit._inputs import fit_inputs, realisation
+from jaxcab.fit.optimise import loss_function, value_and_grad
 from jaxcab.fit.results import CABResult
 from jaxcab.mocks.mock import Mock
 
@@ -62,8 +63,6 @@ def truth_profile(mock: Mock, result: CABResult, images, k: int = 0, *, width: f
     images = images[None] if images.ndim == 2 else images
     if not 0 <= k < images.shape[0]:
         raise ValueError(f"k must index the {images.shape[0]} images, got {k}")
-    from jaxcab.fit.optimise import loss_function, value_and_grad
-
     inp = fit_inputs(mock, images=images)
     data = realisation(inp.data, k)
     setup = result.model
