@@ -27,7 +27,7 @@ NOISELESS = dict(polish="none", p_min=700.0, images="noiseless")
 ROWS = [
     ("c2.0-baseline", dict(**NO_POLISH, case="baseline"), 100),
     # the bias alone at the SNR of the paper's 27-mock suite: noiseless images, P_min = 700
-    ("c2.0-baseline-noiseless-pmin700", dict(**NOISELESS, case="baseline"), 60),
+    ("c2.0-baseline-noiseless-pmin700", dict(**NOISELESS, case="baseline"), 100),
     ("c2.5-multipoles-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical",
                                                cutout_size=50), 30),
     ("c2.5-multipoles-sis-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical",
@@ -36,6 +36,9 @@ ROWS = [
     ("c2.0-subhalo-noiseless-pmin700", dict(**NOISELESS, case="subhalo"), 30),
     ("c1.5-baseline-noiseless-pmin700", dict(**NOISELESS, case="baseline", cutout_size=30),
      30),
+    # hosts 0.75 x smaller (paltas' D_A(z_cat) / D_A(1.9) for z_cat ~ 0.5)
+    ("c2.0-baseline-noiseless-pmin700-size0.75", dict(**NOISELESS, case="baseline",
+                                                      source_size_scale=0.75), 30),
     # the paper's rows at its P_min = 5e5 (SNR_arc ~ 2.5e4 here)
     ("c2.5-multipoles", dict(**NO_POLISH, case="multipoles_physical", cutout_size=50), 30),
     ("c2.5-multipoles-sis", dict(**NO_POLISH, case="multipoles_physical", cutout_size=50,
@@ -79,7 +82,21 @@ def main() -> None:
         row["not_used"] = ";".join(row["not_used"])
         table.append(row)
         cal.plot_vs_magnification(out / f"S_vs_mu_{name}.png")
+        _write_mocks(out / f"mocks_{name}.csv", cal)
         _write(out, table)
+
+
+def _write_mocks(path: Path, cal) -> None:
+    """One line per mock: S_ij, the true |mu| and lambda_tan, certified, used."""
+    from jaxcab.stats import PAIR_LABELS
+
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", *[f"S_{p}" for p in PAIR_LABELS], *[f"mu_{i}" for i in range(4)],
+                    *[f"lambda_tan_{i}" for i in range(4)], "snr_arc", "certified", "used"])
+        for k, tid in enumerate(cal.ids):
+            w.writerow([tid, *cal.errors[k], *cal.mu_true[k], *cal.lambda_tan_true[k],
+                        cal.snr_arc[k], bool(cal.certified[k]), bool(cal.used[k])])
 
 
 def _write(out: Path, table: list[dict]) -> None:
@@ -92,6 +109,19 @@ def _write(out: Path, table: list[dict]) -> None:
         w.writeheader()
         w.writerows(table)
     (out / "table.json").write_text(json.dumps(table, indent=1, default=float))
+    lines = ["| row | case | cutout \" | PSF mas | pixel mas | CAB | P_min | images | mocks | "
+             "used (certified) | median SNR_arc | sigma_s (paper's estimator) | robust sigma "
+             "(1.4826 median abs S) | PCC (12-pair) | paper sigma_s | paper PCC |",
+             "|" + "---|" * 16]
+    for r in table:
+        lines.append(
+            f"| {r['row']} | {r['case']} | {r['cutout_size'] * r['pixel_scale']:g} | "
+            f"{r['psf_sigma'] * 1e3:g} | {r['pixel_scale'] * 1e3:g} | {r['deflector']} | "
+            f"{r['p_min']:g} | {r['images']} | {r['n_mocks']} | {r['n_used']} "
+            f"({r['n_certified']}) | {r['median_snr_arc']:.3g} | {r['sigma_s']:.3f} "
+            f"+- {r['sigma_s_err']:.3f} | {r['sigma_mad']:.3f} | {r['pcc']:.2f} "
+            f"({r['pcc_12']:.2f}) | {r['paper_sigma_s']:.3f} | {r['paper_pcc']:.2f} |")
+    (out / "table.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

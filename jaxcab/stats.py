@@ -16,10 +16,18 @@ PAIRS: tuple[tuple[int, int], ...] = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2
 PAIR_LABELS: tuple[str, ...] = tuple(f"F{i}{j}" for i, j in PAIRS)
 
 #: the paper's baseline CAB systematic budget (Table tab:sys_uncert, 2" cutouts, 80 mas PSF,
-#: 50 mas pixels): sigma_s = 0.030 and PCC = c² / sigma_s² = 0.24. Re-estimate both with
-#: high-SNR mocks of your own set-up (:func:`systematic_covariance`).
-DEFAULT_SIGMA_S = 0.030
-DEFAULT_PCC = 0.24
+#: 50 mas pixels): sigma_s = 0.030 and PCC = 0.24 (in the paper's normalisation)
+PAPER_SIGMA_S = 0.030
+PAPER_PCC = 0.24
+#: jaxcab's own calibration of the default set-up (baseline, 2" cutouts, 80 mas PSF, 50 mas
+#: pixels; 100 noiseless mocks at the SNR of the 27-mock suite, P_min = 700, SIE + MST CAB
+#: from the truth, 99 certified): the paper's estimator gives sigma_s = 0.181 +- 0.071
+#: (bootstrap; robust 1.4826 median |S| = 0.050) and PCC = c² / sigma_s² = 1/2 (exact for
+#: magnification-consistent errors). Made by ``examples/sys_uncert.py``, row
+#: ``c2.0-baseline-noiseless-pmin700`` of ``examples/results/sys_uncert/table.csv``.
+#: Re-estimate both for your set-up: :func:`jaxcab.campaign.calibrate.calibrate_systematics`.
+DEFAULT_SIGMA_S = 0.18
+DEFAULT_PCC = 0.5
 #: measurement uncertainty of the observed log flux ratios (paper §4, JWST)
 SIGMA_MEAS = 0.02
 

@@ -223,11 +223,12 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
                      cab: str = "sie", p_min: float = 5e5, supersampling: int = 1,
                      images: str = "noisy", solver: str = "bfgs", max_steps: int = 1000,
                      certify: bool = True, polish: str = "levenberg_marquardt",
-                     name: str = "calibration") -> str:
+                     source_size_scale: float = 1.0, name: str = "calibration") -> str:
     """The campaign spec (TOML text) of :func:`calibrate_systematics`'s arguments."""
     n_pix = int(round(200 * 0.05 / pixel_scale))
     label = (f"c{cutout_size * pixel_scale:g}-psf{psf_sigma * 1e3:g}-pix{pixel_scale * 1e3:g}"
-             f"-{case}-{cab}-pmin{p_min:g}-{images}")
+             f"-{case}-{cab}-pmin{p_min:g}-{images}"
+             + ("" if source_size_scale == 1.0 else f"-size{source_size_scale:g}"))
     return "\n".join([
         f'name = "{name}"',
         f'description = "CAB systematics calibration ({label})"',
@@ -255,6 +256,7 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
         f"psf_sigma = {float(psf_sigma)!r}",
         f"n_pix = {n_pix}",
         f"supersampling = {int(supersampling)}",
+        *([] if source_size_scale == 1.0 else [f"source_size_scale = {source_size_scale!r}"]),
         "",
     ])
 
@@ -264,14 +266,15 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
                           psf_sigma: float = 0.08, cab: str = "sie", p_min: float = 5e5,
                           supersampling: int = 1, images: str = "noisy", solver: str = "bfgs",
                           max_steps: int = 1000, certify: bool = True,
-                          polish: str = "levenberg_marquardt",
+                          polish: str = "levenberg_marquardt", source_size_scale: float = 1.0,
                           out: str | Path | None = None, client=None, n_workers: int = 1,
                           progress: bool = True) -> Calibration:
     """Calibrate the CAB's systematic error for a set-up (module docstring): ``n_mocks``
     high-SNR mocks of ``case`` (``"baseline"``, ``"multipoles_physical"``, ``"subhalo"``:
     Sérsic hosts, ``p_min`` the lensing information P_min of the draw, Appendix C) observed
     with ``cutout_size`` (pixels), ``pixel_scale`` (arcsec; the frame keeps 10" a side),
-    ``psf_sigma`` (arcsec), ``supersampling``; each fitted once by the CAB deflector ``cab``
+    ``psf_sigma`` (arcsec), ``supersampling``, hosts scaled in size by ``source_size_scale``;
+    each fitted once by the CAB deflector ``cab``
     (``"sie"`` | ``"sis"``) from the true CAB quantities with ``solver`` and ``max_steps``,
     then ``polish`` (a least-squares method, or ``"none"``) where that stopped with a large
     gradient (:class:`~jaxcab.fit.optimise.BFGSOptions`), certified (``certify``).
@@ -284,7 +287,8 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     spec = parse_spec(calibration_spec(
         case, n_mocks, seed, cutout_size=cutout_size, pixel_scale=pixel_scale,
         psf_sigma=psf_sigma, cab=cab, p_min=p_min, supersampling=supersampling, images=images,
-        solver=solver, max_steps=max_steps, certify=certify, polish=polish))
+        solver=solver, max_steps=max_steps, certify=certify, polish=polish,
+        source_size_scale=source_size_scale))
     out = Path("calibrations") / spec.tasks[0].group if out is None else Path(out)
     run_campaign(spec, out, client=client, n_workers=n_workers, progress=progress)
     ids = {t.id for t in spec.tasks}
@@ -292,7 +296,7 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     settings = {"case": case, "cutout_size": cutout_size, "pixel_scale": pixel_scale,
                 "psf_sigma": psf_sigma, "deflector": cab, "p_min": p_min, "images": images,
                 "solver": solver, "polish": polish, "certify": certify,
-                "supersampling": supersampling,
+                "supersampling": supersampling, "source_size_scale": source_size_scale,
                 "n_mocks": n_mocks, "seed": seed}
     cal = calibration_from_results(results, settings)
     write_text_atomic(out / "calibration.json", json.dumps(cal.summary(), indent=1,

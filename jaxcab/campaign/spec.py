@@ -45,6 +45,7 @@ from jaxcab.fit.sample import NUTSOptions
 from jaxcab.fit.setups import CAB_DEFLECTORS
 from jaxcab.mocks.make import CASES, check_mock_options
 from jaxcab.mocks.suites import PAPER27_CASES, SUITES, MockSpec, suite_specs
+from jaxcab.stats import DEFAULT_PCC, DEFAULT_SIGMA_S
 from jaxcab.vocabulary import MACRO_INITS, METHODS, OLD_METHODS, method_name
 from jaxcab.vocabulary import MACRO_METHODS as MODELS
 
@@ -59,8 +60,8 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     sample=False,           # NUTS for the sigmas (paper); "laplace": CAB with Fisher for
                             # Sigma_MCMC; False: Fisher (macro) / realisation scatter (CAB)
     sample_options={},
-    sigma_s=0.030,          # CAB systematic budget (paper Table sys_uncert, baseline)
-    pcc=0.24,               # c² / sigma_s²
+    sigma_s=DEFAULT_SIGMA_S,  # CAB systematic budget (jaxcab.stats: our own calibration)
+    pcc=DEFAULT_PCC,        # c² / sigma_s²
     max_retries=1,          # reruns of a task whose worker process died
     cab_exclude="none",     # CAB pixels left out: "none" (the paper's) | "far_side" (of the
                             # critical curves of the CAB's starting lens; jaxcab.fit.far_side)

@@ -69,9 +69,11 @@ def fit_cab(
     ``sample="laplace"``: the Fisher covariance of the flux ratios at that realisation's best
     fit instead of Sigma_MCMC (:func:`~jaxcab.fit.fisher.fisher_forecast`; seconds, not
     minutes; where the Fisher matrix cannot be inverted, the empirical fallback). ``sigma_s``
-    and ``c`` default to the
-    paper's baseline 0.030 and c = sqrt(0.24) sigma_s; re-estimate them with high-SNR mocks of
-    your set-up). ``lens_light``: see :func:`cab_init` (one global lens light, evaluated in
+    and ``c`` default to jaxcab's own calibration of the default set-up
+    (:data:`~jaxcab.stats.DEFAULT_SIGMA_S`, c = sqrt(DEFAULT_PCC) sigma_s; the paper's 0.030
+    is :data:`~jaxcab.stats.PAPER_SIGMA_S`); calibrate your own set-up with
+    :func:`~jaxcab.campaign.calibrate.calibrate_systematics` and pass its ``sigma_s``, ``c``.
+    ``lens_light``: see :func:`cab_init` (one global lens light, evaluated in
     every cutout). ``exclude``: pixels left out of the likelihood, None (all cutout pixels,
     the paper's), a boolean frame mask, or ``"far_side"``: in each cutout the pixels beyond a
     critical curve of the lens the CAB starts from (the truth's smooth lens, or the

@@ -1,6 +1,6 @@
 """The uncertainty budgets of the fits' flux ratios: the macromodel's (NUTS draws or Laplace)
-and the CAB's Sigma_stat + Sigma_sys (paper Appendix C), with the paper's baseline systematic
-budget (:data:`DEFAULT_SIGMA_S`, :data:`DEFAULT_PCC`)."""
+and the CAB's Sigma_stat + Sigma_sys (paper Appendix C), with jaxcab's own calibration of the
+systematic budget by default (:data:`DEFAULT_SIGMA_S`, :data:`DEFAULT_PCC`)."""
 
 # jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
 # ruff: noqa: F722
