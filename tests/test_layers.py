@@ -26,7 +26,7 @@ FACADE = "jaxcab"  # the package's __init__: the lazy door above all layers
 # Caps on imports of jaxcab modules made inside functions (lazy loading of heavy layers in the
 # command line, report and plots is what they are for; dodging loops is not). Lower them when
 # you remove some; the test prints the list.
-MAX_FUNCTION_LEVEL = 46        # outside jaxcab/fit/ (cli, campaign.cli + calibrate, io.coolest: lazy by design)
+MAX_FUNCTION_LEVEL = 46  # outside jaxcab/fit/ (cli, campaign.cli, io.coolest: lazy by design)
 MAX_FUNCTION_LEVEL_FIT = 2     # inside jaxcab/fit/
 
 HEAVY = ("blackjax", "numpyro", "dask", "distributed", "arviz", "coolest", "matplotlib",
