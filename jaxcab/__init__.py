@@ -54,6 +54,8 @@ _EXPORTS: dict[str, str] = {
     **dict.fromkeys(("CABResult", "FitResult", "fit_cab", "fit_macromodel"), "jaxcab.fit"),
     **dict.fromkeys(("Forecast", "fisher_forecast"), "jaxcab.fit.fisher"),
     **dict.fromkeys(("NUTSOptions", "Posterior", "sample_posterior"), "jaxcab.fit.sample"),
+    # the CAB's own systematic error (a campaign of high-SNR mocks)
+    **dict.fromkeys(("Calibration", "calibrate_systematics"), "jaxcab.campaign.calibrate"),
     # process settings
     "enable_compilation_cache": "jaxcab._runtime",
 }

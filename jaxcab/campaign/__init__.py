@@ -6,7 +6,8 @@ reports (paper Figs. summary_FR_prediction and slope_vs_pred_error, Table sys_un
 - ``worker``: the task function (:func:`run_task`): mock, fits, plain numbers;
 - ``runner``: :func:`run_campaign` on a ``LocalCluster`` or a given ``Client``;
 - ``report``: :func:`write_report` (histograms, false-positive and systematics tables);
-- ``cli``: ``jaxcab campaign run | status | report``.
+- ``calibrate``: :func:`calibrate_systematics` (the CAB's own sigma_s, c on high-SNR mocks);
+- ``cli``: ``jaxcab campaign run | status | report | robustness``, ``jaxcab calibrate``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ _EXPORTS: dict[str, str] = {
                      "parse_spec"), "jaxcab.campaign.spec"),
     "Store": "jaxcab.campaign.store",
     "run_task": "jaxcab.campaign.worker",
+    **dict.fromkeys(("Calibration", "calibrate_systematics", "calibration_from_results"),
+                    "jaxcab.campaign.calibrate"),
 }
 
 __all__ = sorted(_EXPORTS)
