@@ -243,6 +243,10 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
         f'solver = "{solver}"',
         f'polish = "{polish}"',
         f'cab_images = "{images}"',
+        # no budget enters a calibration's numbers; pinned so that the task ids do not move
+        # with the library's default budget
+        "sigma_s = 0.03",
+        "pcc = 0.24",
         "[[group]]",
         f'label = "{label}"',
         'suite = "high_snr"',
