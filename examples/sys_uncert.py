@@ -62,7 +62,7 @@ def main() -> None:
     ap.add_argument("--table-only", action="store_true",
                     help="only write the table from the finished mocks (no fitting)")
     args = ap.parse_args()
-    from jaxcab.campaign.calibrate import calibrate_systematics
+    from jaxcab.campaign.calibrate import calibrate_systematics, load_calibration
 
     names = [r[0] for r in ROWS] if args.rows == "all" else args.rows.split(",")
     out = Path(args.out)
@@ -76,8 +76,10 @@ def main() -> None:
         if args.table_only and not store.exists():
             continue
         print(f"== {name}: {n} mocks", flush=True)
-        cal = calibrate_systematics(n_mocks=n, out=store, n_workers=args.workers,
-                                    progress=not args.table_only, **kw)
+        if args.table_only:
+            cal = load_calibration(store, n_mocks=n, **kw)
+        else:
+            cal = calibrate_systematics(n_mocks=n, out=store, n_workers=args.workers, **kw)
         row = {"row": name, **cal.summary()}
         row["not_used"] = ";".join(row["not_used"])
         table.append(row)

@@ -19,6 +19,7 @@ is a property of the set-up, not of a user's data.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 from pathlib import Path
 
@@ -288,21 +289,29 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     Dask client, else ``n_workers`` local processes. Returns a :class:`Calibration`, also
     written to ``out/calibration.json``."""
 
-    spec = parse_spec(calibration_spec(
-        case, n_mocks, seed, cutout_size=cutout_size, pixel_scale=pixel_scale,
-        psf_sigma=psf_sigma, cab=cab, p_min=p_min, supersampling=supersampling, images=images,
-        solver=solver, max_steps=max_steps, certify=certify, polish=polish,
-        source_size_scale=source_size_scale))
+    kw = dict(cutout_size=cutout_size, pixel_scale=pixel_scale, psf_sigma=psf_sigma, cab=cab,
+              p_min=p_min, supersampling=supersampling, images=images, solver=solver,
+              max_steps=max_steps, certify=certify, polish=polish,
+              source_size_scale=source_size_scale)
+    spec = parse_spec(calibration_spec(case, n_mocks, seed, **kw))
     out = Path("calibrations") / spec.tasks[0].group if out is None else Path(out)
     run_campaign(spec, out, client=client, n_workers=n_workers, progress=progress)
-    ids = {t.id for t in spec.tasks}
-    results = Store(out).results(ids)
-    settings = {"case": case, "cutout_size": cutout_size, "pixel_scale": pixel_scale,
-                "psf_sigma": psf_sigma, "deflector": cab, "p_min": p_min, "images": images,
-                "solver": solver, "polish": polish, "certify": certify,
-                "supersampling": supersampling, "source_size_scale": source_size_scale,
-                "n_mocks": n_mocks, "seed": seed}
-    cal = calibration_from_results(results, settings)
+    cal = load_calibration(out, case, n_mocks, seed, **kw)
     write_text_atomic(out / "calibration.json", json.dumps(cal.summary(), indent=1,
                                                            default=float))
     return cal
+
+
+def load_calibration(out: str | Path, case: str = "baseline", n_mocks: int = 100,
+                     seed: int = 0, **options) -> Calibration:
+    """The :class:`Calibration` of the mocks of :func:`calibrate_systematics` (same
+    arguments; ``options`` its keywords) finished so far in the campaign folder ``out``,
+    without fitting anything (e.g. while the run goes on)."""
+    spec = parse_spec(calibration_spec(case, n_mocks, seed, **options))
+    ids = {t.id for t in spec.tasks}
+    defaults = {k: p.default for k, p in inspect.signature(calibration_spec).parameters.items()
+                if p.default is not inspect.Parameter.empty}
+    settings = {**defaults, **options, "case": case, "n_mocks": n_mocks, "seed": seed,
+                "deflector": options.get("cab", defaults["cab"])}
+    settings.pop("name", None)
+    return calibration_from_results(Store(out).results(ids), settings)
