@@ -48,13 +48,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _lenstronomy_cab import LenstronomyCAB  # benchmarks/, the script's folder
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import fit_cab, fit_macromodel
 from jaxcab.fit._inputs import _problem_and_data
 from jaxcab.fit.optimise import default_batch_size
-from jaxcab.fit.transforms import q_phi_from_ellipticity
-from jaxcab.io.lenstronomy import lens_to_lenstronomy, phi_q_to_ellipticity
 from jaxcab.likelihood import log_likelihood
 from jaxcab.likelihood.problem import CutoutData
 from jaxcab.mocks import Mock, make_mock
@@ -74,84 +73,6 @@ def load_mock(args) -> Mock:
 
 
 # ------------------------------------------------------------------------- lenstronomy
-class LenstronomyCAB:
-    """The CAB set-up as a lenstronomy ``JointLinear`` likelihood (see the module docstring),
-    with a flat parameter vector ``v`` (35,) in lenstronomy's own parameters."""
-
-    def __init__(self, mock: Mock, problem, data_k: np.ndarray, model, params):
-        from lenstronomy.ImSim.MultiBand.joint_linear import JointLinear
-
-        n_cut = problem.n_cutouts
-        self.n = n_cut
-        self.quasar_source = np.asarray(model.quasar_source)
-        lens = model.lens(params)
-        self.n_max = int(model.n_max)
-        # the source as lenstronomy's SERSIC_ELLIPSE (its approximate b_n: timing, not values)
-        q, phi = q_phi_from_ellipticity(params["e_source"])
-        e1, e2 = phi_q_to_ellipticity(float(phi), float(q))
-        cx, cy = (float(c) for c in np.asarray(params["source_center"]))
-        self.source_names = ["SERSIC_ELLIPSE", "SHAPELETS"]
-        arcs = []
-        for k in range(n_cut):
-            names, kws = lens_to_lenstronomy(lens[k])
-            if names[0] != "CURVED_ARC_TAN_DIFF" or names[1:] != ["SHIFT"]:
-                raise ValueError(f"unexpected lenstronomy entries {names}")
-            arcs.append(kws[0])
-        keys = ("radial_stretch", "tangential_stretch", "curvature", "direction", "dtan_dtan")
-        v = [[a[name] for name in keys] for a in arcs]
-        v = np.asarray(v, dtype=float).T.ravel().tolist()  # grouped by quantity
-        v += np.asarray(params["ps_x"]).tolist() + np.asarray(params["ps_y"]).tolist()
-        v += [float(params["R_sersic"]), float(params["n_sersic"]), e1, e2, cx, cy,
-              float(params["beta_shapelets"])]
-        self.v0 = np.asarray(v, dtype=float)
-        pix = float(problem.pixel_scale)
-        psf = {"psf_type": "GAUSSIAN", "fwhm": 2.0 * np.sqrt(2.0 * np.log(2.0))
-               * float(problem.psf.sigma), "truncation": float(problem.psf.truncation)}
-        numerics = {"supersampling_factor": problem.supersampling,
-                    "supersampling_convolution": False}
-        bands = []
-        for k, c in enumerate(problem.cutouts):
-            kw_data = {"image_data": np.asarray(data_k[k, : c.ny, : c.nx]),
-                       "background_rms": float(mock.noise.sigma_bkg),
-                       "exposure_time": float(mock.noise.t_exp),
-                       "ra_at_xy_0": float(problem.x_pix[k, 0]),
-                       "dec_at_xy_0": float(problem.y_pix[k, 0]),
-                       "transform_pix2angle": np.array([[pix, 0.0], [0.0, pix]])}
-            bands.append([kw_data, psf, numerics])
-        kwargs_model = {
-            "lens_model_list": ["CURVED_ARC_TAN_DIFF", "SHIFT"] * n_cut,
-            "index_lens_model_list": [[2 * k, 2 * k + 1] for k in range(n_cut)],
-            "source_light_model_list": list(self.source_names),
-            "point_source_model_list": ["UNLENSED"],
-        }
-        self.like = JointLinear(bands, kwargs_model)
-
-    def kwargs(self, v: np.ndarray):
-        n = self.n
-        arc = v[: 5 * n].reshape(5, n)
-        ps_x, ps_y = v[5 * n: 6 * n], v[6 * n: 7 * n]
-        r, n_s, e1, e2, cx, cy, beta = v[7 * n:]
-        kw_lens = []
-        for k in range(n):
-            kw_lens.append({"radial_stretch": arc[0, k], "tangential_stretch": arc[1, k],
-                            "curvature": arc[2, k], "direction": arc[3, k],
-                            "dtan_dtan": arc[4, k], "center_x": ps_x[k],
-                            "center_y": ps_y[k]})
-            kw_lens.append({"alpha_x": ps_x[k] - self.quasar_source[0],
-                            "alpha_y": ps_y[k] - self.quasar_source[1]})
-        kw_src = [{"amp": 1.0, "R_sersic": r, "n_sersic": n_s, "e1": e1, "e2": e2,
-                   "center_x": cx, "center_y": cy},
-                  {"amp": np.ones((self.n_max + 1) * (self.n_max + 2) // 2),
-                   "n_max": self.n_max, "beta": beta, "center_x": cx, "center_y": cy}]
-        kw_ps = [{"ra_image": ps_x, "dec_image": ps_y, "point_amp": np.ones(n)}]
-        return kw_lens, kw_src, kw_ps
-
-    def log_likelihood(self, v) -> float:
-        kw_lens, kw_src, kw_ps = self.kwargs(np.asarray(v, dtype=float))
-        logl, _ = self.like.likelihood_data_given_model(kw_lens, kw_src, None, kw_ps)
-        return float(logl) if np.isfinite(logl) else -1e300
-
-
 def run_lenstronomy(args, mock, images, res, t_jax_eval: float) -> None:
     from lenstronomy.Sampling.Samplers.pso import ParticleSwarmOptimizer
 
@@ -180,9 +101,9 @@ def run_lenstronomy(args, mock, images, res, t_jax_eval: float) -> None:
           f"(= run time / steps run)")
     print(f"chi² at the guess: lenstronomy {-2 * logl0:.1f}, jaxcab {chi2_j0:.1f}; at jaxcab's "
           f"best fit of realisation 0: lenstronomy {chi2_lb:.1f}, jaxcab {chi2_jb:.1f} "
-          f"({problem.n_pixels} pixels; they differ: lenstronomy convolves inside each cutout "
-          f"without jaxcab's PSF margin and uses its approximate Sérsic b_n, so this compares "
-          f"costs, not values)")
+          f"({problem.n_pixels} pixels; the same likelihood: jaxcab's PSF margin, its exact-b_n "
+          f"Sérsic mapped onto lenstronomy's; they differ only by lenstronomy's point-source "
+          f"rendering, see benchmarks/_lenstronomy_cab.py)")
 
     n_part, n_iter = (int(v) for v in args.pso_test.split("x"))
     sigma = np.maximum(0.05 * np.abs(lt.v0), 0.01)
