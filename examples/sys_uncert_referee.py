@@ -28,14 +28,18 @@ Per mock:
    Hessian at the start (sigma_i = |d²(-log L)/dv_i²|^-1/2), a PSO of ``--pso`` particles x
    iterations in the box start +- 3 sigma_i (the start seeded as the global best), then
    scipy's L-BFGS-B (forward differences, step 1e-4 sigma_i, ``--polish-iter`` iterations)
-   on -log L -> F_len;
+   on -log L within jaxcab's parameter domain (n_sersic in [0.5, 8], R_sersic, beta > 0;
+   unbounded, lenstronomy took the cusp's n_sersic to 0.17) -> F_len;
 3. the same L-BFGS-B polish started at jaxcab's optimum (``--from-jax-iter``, 0 to skip):
    whether lenstronomy's likelihood can improve on jaxcab's point;
 4. log L of both codes at the start, at both optima (jaxcab's log L is the likelihood
    alone, without the fit's prior and gauge terms).
 
 Writes ``referee.csv`` (one row per mock, rewritten after each mock; a rerun skips mocks
-already there) and ``referee.md`` (the table) under ``--out``. Progress is printed per mock.
+already there), ``referee.md`` (the table) and ``referee_<mock>.npz`` (lenstronomy's vectors
+``v`` at the start, after the PSO, at its optimum, at jaxcab's optimum and after the polish
+from it; ``LenstronomyCAB.params_from_v`` maps them to jaxcab's parameters) under ``--out``.
+Progress is printed per mock.
 """
 
 from __future__ import annotations
@@ -104,13 +108,25 @@ def diag_sigma(f, v, rel=1e-6, floor=0.1):
     return sig, f0
 
 
-def polish(f, v_start, sig, maxiter):
-    """scipy L-BFGS-B on ``f(v_start + sig z)``; returns (v, f, iterations, message)."""
+def domain_bounds(n_img: int) -> tuple[np.ndarray, np.ndarray]:
+    """jaxcab's parameter domain in lenstronomy's ``v``: n_sersic in [0.5, 8] (jaxcab's
+    Sérsic), R_sersic and beta_shapelets > 0 (1e-4); the rest free."""
+    lo, hi = np.full(7 * n_img + 7, -np.inf), np.full(7 * n_img + 7, np.inf)
+    i = 7 * n_img
+    lo[i], lo[i + 1], hi[i + 1], lo[i + 6] = 1e-4, 0.5, 8.0, 1e-4
+    return lo, hi
+
+
+def polish(f, v_start, sig, maxiter, bounds):
+    """scipy L-BFGS-B on ``f(v_start + sig z)`` within ``bounds`` (lo, hi in ``v``); returns
+    (v, f, iterations, message)."""
     from scipy.optimize import minimize
 
+    lo, hi = bounds
+    zb = list(zip((lo - v_start) / sig, (hi - v_start) / sig, strict=True))
     res = minimize(lambda z: f(v_start + sig * z), np.zeros(v_start.size), method="L-BFGS-B",
-                   options=dict(maxiter=maxiter, maxfun=100 * maxiter, eps=1e-4,
-                                ftol=1e-13, gtol=1e-7, maxcor=30))
+                   bounds=zb, options=dict(maxiter=maxiter, maxfun=100 * maxiter, eps=1e-4,
+                                           ftol=1e-13, gtol=1e-7, maxcor=30))
     return v_start + sig * res.x, float(res.fun), int(res.nit), str(res.message)
 
 
@@ -143,7 +159,12 @@ def run_mock(label: str, args) -> dict:
 
     def logl_jax(params) -> float:
         params = {k: jnp.asarray(v) for k, v in params.items()}
-        return float(log_likelihood(problem, data, *setup.build(params)).log_likelihood)
+        try:
+            built = setup.build(params)
+        except ValueError as e:  # outside jaxcab's parameter domain
+            print(f"[{label}] jaxcab cannot evaluate there: {e}", flush=True)
+            return float("nan")
+        return float(log_likelihood(problem, data, *built).log_likelihood)
 
     row = dict(mock=label, description=desc, p_min=float(mock.p_min),
                snr_arc=float(mock.snr_arc), n_pixels=problem.n_pixels,
@@ -172,7 +193,11 @@ def run_mock(label: str, args) -> dict:
     lt = LenstronomyCAB(mock, problem, np.asarray(data.data), setup, p0,
                         ps_supersampling=args.ps_supersampling)
 
+    bounds = domain_bounds(lt.n)
+
     def f(v):
+        if np.any(v < bounds[0]) or np.any(v > bounds[1]):
+            return 1e300  # outside jaxcab's domain (the PSO)
         return -lt.log_likelihood(v)
 
     t0 = time.perf_counter()
@@ -188,7 +213,7 @@ def run_mock(label: str, args) -> dict:
           f"{f_pso:.6g}", flush=True)
     t0 = time.perf_counter()
     n0 = lt.n_calls
-    v_len, f_len, nit, msg = polish(f, v_pso, sig, args.polish_iter)
+    v_len, f_len, nit, msg = polish(f, v_pso, sig, args.polish_iter, bounds)
     t_pol = time.perf_counter() - t0
     f_len_F = lt.log_flux_ratios(v_len)
     row.update(len_polish_s=t_pol, len_polish_calls=lt.n_calls - n0, len_polish_iter=nit,
@@ -199,17 +224,22 @@ def run_mock(label: str, args) -> dict:
 
     # 3. lenstronomy polish from jaxcab's optimum
     v_jax = lt.v_from_params(p_jax)
+    vectors = dict(v_start=v0, sigma_diag=sig, v_pso=v_pso, v_len=v_len, v_jax=v_jax)
     if args.from_jax_iter > 0:
         t0 = time.perf_counter()
         v_lj, f_lj, nit_lj, msg_lj = polish(f, v_jax, diag_sigma(f, v_jax)[0],
-                                            args.from_jax_iter)
+                                            args.from_jax_iter, bounds)
         F_lj = lt.log_flux_ratios(v_lj)
-        row.update(logL_len_polish_from_jax=-f_lj, polish_from_jax_iter=nit_lj,
+        vectors["v_len_from_jax"] = v_lj
+        row.update(logL_len_polish_from_jax=-f_lj,
+                   logL_jax_polish_from_jax=logl_jax(lt.params_from_v(v_lj)),
+                   polish_from_jax_iter=nit_lj,
                    polish_from_jax_s=time.perf_counter() - t0,
                    max_dF_polish_from_jax=float(np.max(np.abs(F_lj - f_jax))))
         row.update({f"S_lenjax_{p}": truth[i] - F_lj[i] for i, p in enumerate(PAIRS)})
         print(f"[{label}] lenstronomy L-BFGS-B from jaxcab's optimum: {nit_lj} iterations, "
-              f"-logL {f(v_jax):.6g} -> {f_lj:.6g}, max |F - F_jax| "
+              f"-logL {f(v_jax):.6g} -> {f_lj:.6g} (jaxcab's -logL there "
+              f"{-row['logL_jax_polish_from_jax']:.6g}), max |F - F_jax| "
               f"{row['max_dF_polish_from_jax']:.3g}", flush=True)
 
     # 4. both likelihoods at the start and both optima
@@ -227,6 +257,8 @@ def run_mock(label: str, args) -> dict:
     row.update(maxS_jax=float(np.max(np.abs(s_jax))), maxS_len=float(np.max(np.abs(s_len))),
                max_dF_len_jax=float(np.max(np.abs(f_len_F - f_jax))),
                wall_s=time.perf_counter() - t_all)
+    if args.out:
+        np.savez(Path(args.out) / f"referee_{label}.npz", **vectors)
     print(f"[{label}] logL jaxcab/lenstronomy: start {row['logL_jax_at_start']:.6g} / "
           f"{row['logL_len_at_start']:.6g}; at jaxcab's optimum {row['logL_jax_at_jax']:.6g} / "
           f"{row['logL_len_at_jax']:.6g}; at lenstronomy's {row['logL_jax_at_len']:.6g} / "
@@ -278,7 +310,7 @@ def write_md(path: Path, rows: list[dict], command: str) -> None:
         "",
         "| mock | SNR_arc | max\\|S\\| jax | max\\|S\\| len | max\\|F_len - F_jax\\| | "
         "logL_jax @jax | logL_jax @len | logL_len @jax | logL_len @len | "
-        "logL_len - logL_jax @jax / @len | logL_len, len from jax | "
+        "logL_len - logL_jax @jax / @len | logL_len / logL_jax, len from jax | "
         "max\\|ΔF\\| len from jax | wall s (jax / PSO / polish) |",
         "|" + "---|" * 13,
     ]
@@ -288,7 +320,8 @@ def write_md(path: Path, rows: list[dict], command: str) -> None:
             f"{r['max_dF_len_jax']:.3f} | {g(r['logL_jax_at_jax'])} | {g(r['logL_jax_at_len'])} | "
             f"{g(r['logL_len_at_jax'])} | {g(r['logL_len_at_len'])} | "
             f"{r['dlogL_codes_at_jax']:.3g} / {r['dlogL_codes_at_len']:.3g} | "
-            f"{g(r.get('logL_len_polish_from_jax', float('nan')))} | "
+            f"{g(r.get('logL_len_polish_from_jax', float('nan')))} / "
+            f"{g(r.get('logL_jax_polish_from_jax', float('nan')))} | "
             f"{r.get('max_dF_polish_from_jax', float('nan')):.3g} | "
             f"{r['jax_s']:.0f} / {r['len_pso_s']:.0f} / {r['len_polish_s']:.0f} |")
     lines += ["", "S_ij per pair (jax / len):", "",
