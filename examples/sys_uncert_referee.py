@@ -189,6 +189,30 @@ def run_mock(label: str, args) -> dict:
           f"{row['jax_converged']}), loss {row['jax_loss']:.6g}, whitened |grad| "
           f"{row['jax_grad_norm']:.2g}, S {np.round(truth - f_jax, 3).tolist()}", flush=True)
 
+    if args.from_jax_only:  # step 3 alone (rows of referee_from_jax.csv)
+        lt = LenstronomyCAB(mock, problem, np.asarray(data.data), setup, p0,
+                            ps_supersampling=args.ps_supersampling)
+        bounds = domain_bounds(lt.n)
+        v_jax = lt.v_from_params(p_jax)
+        t0 = time.perf_counter()
+        v_lj, f_lj, nit_lj, _ = polish(lambda v: -lt.log_likelihood(v), v_jax,
+                                       diag_sigma(lambda v: -lt.log_likelihood(v), v_jax)[0],
+                                       args.from_jax_iter, bounds)
+        F_lj = lt.log_flux_ratios(v_lj)
+        row.update(logL_jax_at_jax=logl_jax(p_jax), logL_len_at_jax=lt.log_likelihood(v_jax),
+                   logL_len_polish_from_jax=-f_lj,
+                   logL_jax_polish_from_jax=logl_jax(lt.params_from_v(v_lj)),
+                   polish_from_jax_iter=nit_lj, polish_from_jax_s=time.perf_counter() - t0,
+                   max_dF_polish_from_jax=float(np.max(np.abs(F_lj - f_jax))))
+        row.update({f"S_lenjax_{p}": truth[i] - F_lj[i] for i, p in enumerate(PAIRS)})
+        np.savez(Path(args.out) / f"referee_from_jax_{label}.npz", v_jax=v_jax,
+                 v_len_from_jax=v_lj)
+        print(f"[{label}] from jaxcab's optimum: logL jaxcab {row['logL_jax_at_jax']:.6g} -> "
+              f"{row['logL_jax_polish_from_jax']:.6g}, lenstronomy {row['logL_len_at_jax']:.6g}"
+              f" -> {-f_lj:.6g}, max |F - F_jax| {row['max_dF_polish_from_jax']:.3g}",
+              flush=True)
+        return row
+
     # 2. lenstronomy from the start
     lt = LenstronomyCAB(mock, problem, np.asarray(data.data), setup, p0,
                         ps_supersampling=args.ps_supersampling)
@@ -287,6 +311,9 @@ def read_csv(path: Path) -> list[dict]:
         rows = list(csv.DictReader(fh))
     for r in rows:
         for k, v in r.items():
+            if v == "":
+                r[k] = float("nan")
+                continue
             try:
                 r[k] = float(v)
             except (TypeError, ValueError):
@@ -295,7 +322,6 @@ def read_csv(path: Path) -> list[dict]:
 
 
 def write_md(path: Path, rows: list[dict], command: str) -> None:
-    g = "{:.4g}".format
     lines = [
         "# Referee: jaxcab's CAB fit vs lenstronomy's CAB fit of the same images",
         "",
@@ -309,20 +335,24 @@ def write_md(path: Path, rows: list[dict], command: str) -> None:
         "jaxcab's optimum.",
         "",
         "| mock | SNR_arc | max\\|S\\| jax | max\\|S\\| len | max\\|F_len - F_jax\\| | "
-        "logL_jax @jax | logL_jax @len | logL_len @jax | logL_len @len | "
-        "logL_len - logL_jax @jax / @len | logL_len / logL_jax, len from jax | "
-        "max\\|ΔF\\| len from jax | wall s (jax / PSO / polish) |",
-        "|" + "---|" * 13,
+        "logL_jax @jax | logL_len @jax | logL_jax @len | logL_len @len | "
+        "jax's optimum better by: logL_jax / logL_len | codes' difference @jax / @len | "
+        "polish from jax's optimum: gain in logL_len / logL_jax, max\\|ΔF\\| | "
+        "wall s (jax / PSO / polish) |",
+        "|" + "---|" * 12,
     ]
+    nan = float("nan")
     for r in rows:
+        gain_len = r.get("logL_len_polish_from_jax", nan) - r["logL_len_at_jax"]
+        gain_jax = r.get("logL_jax_polish_from_jax", nan) - r["logL_jax_at_jax"]
         lines.append(
             f"| {r['mock']} | {r['snr_arc']:.0f} | {r['maxS_jax']:.3f} | {r['maxS_len']:.3f} | "
-            f"{r['max_dF_len_jax']:.3f} | {g(r['logL_jax_at_jax'])} | {g(r['logL_jax_at_len'])} | "
-            f"{g(r['logL_len_at_jax'])} | {g(r['logL_len_at_len'])} | "
-            f"{r['dlogL_codes_at_jax']:.3g} / {r['dlogL_codes_at_len']:.3g} | "
-            f"{g(r.get('logL_len_polish_from_jax', float('nan')))} / "
-            f"{g(r.get('logL_jax_polish_from_jax', float('nan')))} | "
-            f"{r.get('max_dF_polish_from_jax', float('nan')):.3g} | "
+            f"{r['max_dF_len_jax']:.3f} | {r['logL_jax_at_jax']:.1f} | "
+            f"{r['logL_len_at_jax']:.1f} | {r['logL_jax_at_len']:.1f} | "
+            f"{r['logL_len_at_len']:.1f} | {r['jax_better_by_jax']:.2f} / "
+            f"{r['jax_better_by_len']:.2f} | {r['dlogL_codes_at_jax']:.3g} / "
+            f"{r['dlogL_codes_at_len']:.3g} | {gain_len:.3g} / {gain_jax:.3g}, "
+            f"{r.get('max_dF_polish_from_jax', nan):.3g} | "
             f"{r['jax_s']:.0f} / {r['len_pso_s']:.0f} / {r['len_polish_s']:.0f} |")
     lines += ["", "S_ij per pair (jax / len):", "",
               "| mock | " + " | ".join(f"S{p}" for p in PAIRS) + " |", "|" + "---|" * 7]
@@ -345,10 +375,15 @@ def main() -> None:
     ap.add_argument("--from-jax-iter", type=int, default=60)
     ap.add_argument("--ps-supersampling", type=int, default=11)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--from-jax-only", action="store_true",
+                    help="only jaxcab's fit and lenstronomy's polish from its optimum "
+                         "(referee_from_jax.csv)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     csv_path, md_path = out / "referee.csv", out / "referee.md"
+    if args.from_jax_only:
+        csv_path = out / "referee_from_jax.csv"
     command = "PYTHONPATH=$PWD python examples/sys_uncert_referee.py " + " ".join(sys.argv[1:])
     rows = read_csv(csv_path)
     done = {r["mock"] for r in rows}
@@ -358,8 +393,10 @@ def main() -> None:
             continue
         rows.append(run_mock(label, args))
         write_csv(csv_path, rows)
+        if not args.from_jax_only:
+            write_md(md_path, rows, command)
+    if not args.from_jax_only:
         write_md(md_path, rows, command)
-    write_md(md_path, rows, command)
     print(f"wrote {csv_path} and {md_path}")
 
 
