@@ -77,7 +77,11 @@ def main() -> None:
             continue
         print(f"== {name}: {n} mocks", flush=True)
         if args.table_only:
-            cal = load_calibration(store, n_mocks=n, **kw)
+            try:
+                cal = load_calibration(store, n_mocks=n, **kw)
+            except ValueError as err:  # no finished mock yet
+                print(f"   skipped: {err}")
+                continue
         else:
             cal = calibrate_systematics(n_mocks=n, out=store, n_workers=args.workers, **kw)
         row = {"row": name, **cal.summary()}

@@ -134,3 +134,14 @@ def test_truth_profile_pins_the_flux_ratios_and_compares_losses(mock):
                                mock.truth.log_flux_ratios - r.per_realization[0])
     with pytest.raises(TypeError, match="needs a Mock"):
         truth_profile(Observation.from_mock(mock), r, img)
+
+
+def test_an_explicit_solver_keeps_its_max_steps():
+    """fit_cab / fit_macromodel pass their own max_steps only when given, or when no solver
+    object is (the calibration rows of one session ran at 300 steps for want of this)."""
+    from jaxcab.fit.optimise import BFGSOptions, max_steps_option
+
+    solver = BFGSOptions(max_steps=1000)
+    assert max_steps_option(None, {"solver": solver}, 300) == {}
+    assert max_steps_option(None, {}, 300) == {"max_steps": 300}
+    assert max_steps_option(50, {"solver": solver}, 300) == {"max_steps": 50}

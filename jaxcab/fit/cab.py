@@ -27,7 +27,7 @@ from jaxcab.fit._inputs import check_source, fit_inputs, realisation
 from jaxcab.fit.certify import certify as certify_fit
 from jaxcab.fit.far_side import far_side_mask
 from jaxcab.fit.macro import _np, _sample_kwargs
-from jaxcab.fit.optimise import minimise
+from jaxcab.fit.optimise import max_steps_option, minimise
 from jaxcab.fit.resample import residual_realizations
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
 from jaxcab.fit.sample import sample_posterior
@@ -44,7 +44,7 @@ def fit_cab(
     seed: int = 0,
     *,
     n_starts: int = 1,
-    max_steps: int = 300,
+    max_steps: int | None = None,
     images=None,
     sample: bool | str = False,
     sample_options: dict | None = None,
@@ -125,7 +125,8 @@ def fit_cab(
             raise ValueError(f"cab must be one of {CAB_DEFLECTORS}, got {cab!r}")
         setup, params0 = setup.with_deflector(cab, params0)
     opt = minimise(setup, problem, data, params0, n_starts=n_starts,
-                   key=jax.random.PRNGKey(seed), max_steps=max_steps, **minimise_options)
+                   key=jax.random.PRNGKey(seed),
+                   **max_steps_option(max_steps, minimise_options, 300), **minimise_options)
     params = jax.vmap(setup.space.to_constrained)(jnp.asarray(opt.u_best))
     per = np.asarray(jax.vmap(setup.log_flux_ratios)(params))
     ok = opt.converged_best & np.all(np.isfinite(per), axis=1)

@@ -19,7 +19,7 @@ import numpy as np
 from jaxcab.fit._init import _truth_source, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.global_search import check_image_positions, search_starts
-from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, minimise
+from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, max_steps_option, minimise
 from jaxcab.fit.results import FitResult
 from jaxcab.fit.sample import NUTSOptions, sample_posterior
 from jaxcab.fit.setups import CABModel, MacroModel, lens_light_params, macro_params
@@ -59,7 +59,7 @@ def fit_macromodel(
     *,
     init: str | dict = "generic",
     n_starts: int = 8,
-    max_steps: int = 500,
+    max_steps: int | None = None,
     jitter: float = 1.0,
     sigma_astro: float = DEFAULT_SIGMA_ASTRO,
     image_positions=None,
@@ -146,15 +146,16 @@ def fit_macromodel(
                         f"{type(init).__name__}")
     u_ref = setup.space.to_unconstrained(params0)
     opt = minimise(setup, problem, data, params0, positions=positions, n_starts=n_starts,
-                   key=key, jitter=jitter, max_steps=max_steps, u_starts=u_starts,
-                   u_ref=u_ref, **minimise_options)
+                   key=key, jitter=jitter, u_starts=u_starts, u_ref=u_ref,
+                   **max_steps_option(max_steps, minimise_options, 500), **minimise_options)
     search = {"info": info, "best_stage": "starts"}
     final = opt
     if polish:
         best = setup.space.to_constrained(jnp.asarray(opt.u_best[0]))
         opt2 = minimise(setup, problem, data, best, positions=positions, n_starts=n_starts,
                         key=jax.random.fold_in(key, 2), jitter=0.5 * jitter,
-                        scale_range=POLISH_SCALE_RANGE, max_steps=max_steps, u_ref=u_ref,
+                        scale_range=POLISH_SCALE_RANGE, u_ref=u_ref,
+                        **max_steps_option(max_steps, minimise_options, 500),
                         **minimise_options)
         search.update(polish_losses=opt2.loss[0], polish_converged=opt2.converged[0],
                       polish_steps=opt2.num_steps[0])

@@ -341,6 +341,15 @@ class Optimisation:
         return self.grad_norm[np.arange(self.grad_norm.shape[0]), self.best]
 
 
+def max_steps_option(max_steps: int | None, minimise_options: dict, default: int) -> dict:
+    """The ``max_steps`` keyword an entry point passes to :func:`minimise`: ``max_steps`` if
+    given; else none when a ``solver`` object is given (its own ``max_steps`` holds); else
+    ``default``."""
+    if max_steps is not None:
+        return {"max_steps": max_steps}
+    return {} if minimise_options.get("solver") is not None else {"max_steps": default}
+
+
 def solver_options(method: str = "bfgs", **fields) -> BFGSOptions:
     """The options object of a solver name (:data:`SOLVERS`) with ``fields``."""
     if method == "bfgs":
@@ -377,6 +386,17 @@ def _as_batch(data: CutoutData):
         d, var = d[None], var[None]
         fixed = None if fixed is None else fixed[None]
     return d, var, fixed
+
+
+def _take(state, again: _Batch, pick):
+    """``(u, z, loss, success, grad_norm, steps)`` with the fits ``pick`` (n_real, n_starts)
+    replaced by those of the rerun ``again`` (steps added)."""
+    u, z, loss, success, grad_norm, steps = state
+    col = pick[..., None]
+    return (np.where(col, again.u, u), np.where(col, again.z, z),
+            np.where(pick, again.loss, loss), np.where(pick, again.success, success),
+            np.where(pick, again.grad_norm, grad_norm),
+            np.where(pick, steps + again.num_steps, steps))
 
 
 def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
@@ -432,7 +452,7 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
         if u_starts.shape != (n_starts, space.size) or not np.all(np.isfinite(u_starts)):
             raise ValueError(f"u_starts must be finite of shape {(n_starts, space.size)}, got "
                              f"{u_starts.shape}")
-    n_real = d.shape[0]
+    n_real, n = d.shape[0], space.size
     z0 = np.tile((u_starts - np.asarray(u_c)[None]) @ t_inv.T, (n_real, 1))
     # rtol, atol as arrays: traced, so changing them does not recompile
     rest = (d, var, fixed, data.noise, jnp.asarray(solver.rtol, jnp.float64),
@@ -448,36 +468,28 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     u, z, loss, success = out.u, out.z, out.loss, out.success
     grad_norm, steps = out.grad_norm, out.num_steps
     n_restarted = 0
+    state = (u, z, loss, success, grad_norm, steps)
     for _ in range(solver.restarts):
-        stalled = success & (grad_norm > solver.gtol)
+        stalled = state[3] & (state[4] > solver.gtol)
         if not np.any(stalled):
             break
         n_restarted += int(stalled.sum())
         again = jax.tree.map(np.asarray, jax.block_until_ready(
-            compiled(*head, jnp.asarray(z.reshape(-1, z.shape[-1])), *rest)))
-        pick = stalled[..., None]
-        u, z = np.where(pick, again.u, u), np.where(pick, again.z, z)
-        loss = np.where(stalled, again.loss, loss)
-        success = np.where(stalled, again.success, success)
-        grad_norm = np.where(stalled, again.grad_norm, grad_norm)
-        steps = np.where(stalled, steps + again.num_steps, steps)
+            compiled(*head, jnp.asarray(state[1].reshape(-1, n)), *rest)))
+        state = _take(state, again, stalled)
     n_polished = 0
     polish = solver.polish
-    if polish is not None and np.any(grad_norm > solver.gtol):
-        stalled = grad_norm > solver.gtol
+    if polish is not None and np.any(state[4] > solver.gtol):
+        stalled = state[4] > solver.gtol
         n_polished = int(stalled.sum())
         rest_p = (*rest[:4], jnp.asarray(polish.rtol, jnp.float64),
                   jnp.asarray(polish.atol, jnp.float64), int(polish.max_steps), batch_size,
                   polish.method)
         again = jax.tree.map(np.asarray, jax.block_until_ready(_minimise_batch(
-            *head, jnp.asarray(z.reshape(-1, z.shape[-1])), *rest_p)))
-        better = stalled & np.isfinite(again.loss) & ~(again.loss > loss)
-        pick = better[..., None]
-        u, z = np.where(pick, again.u, u), np.where(pick, again.z, z)
-        loss = np.where(better, again.loss, loss)
-        success = np.where(better, again.success, success)
-        grad_norm = np.where(better, again.grad_norm, grad_norm)
-        steps = np.where(better, steps + again.num_steps, steps)
+            *head, jnp.asarray(state[1].reshape(-1, n)), *rest_p)))
+        state = _take(state, again, stalled & np.isfinite(again.loss)
+                      & ~(again.loss > state[2]))
+    u, z, loss, success, grad_norm, steps = state
     t_run = time.perf_counter() - t0
     converged = success & (grad_norm <= solver.gtol)
     best = np.argmin(np.where(np.isfinite(loss), loss, np.inf), axis=1)

@@ -155,8 +155,8 @@ def _solve_one(columns, mask, noise, shape, d, var_solve, var_fixed, opts, margi
     var = variance(model, noise) if var_fixed is None else var_fixed
     if extra is not None:
         var = var + extra
+    chi2 = jnp.sum(jnp.where(mask.reshape(shape), (model - d) ** 2 / var, 0.0))
     resid = jnp.where(mask.reshape(shape), (model - d) / jnp.sqrt(var), 0.0)
-    chi2 = jnp.sum(resid**2)
     logl = -0.5 * chi2
     if marginalize:
         logl = logl - 0.5 * sol.log_det_M
