@@ -126,7 +126,8 @@ def test_sigkill_of_client_then_worker_resumes_to_the_same_results(tmp_path):
     runs_first = {k: len(v) for k, v in _runs(tmp_path / "log").items()}
 
     # 2. resumed; its only worker is killed mid-task: no worker for > 0.3 s -> a clear stop
-    proc = _start(tmp_path, 0.3, 2.0)
+    # (tasks of 8 s: on a loaded machine the kill must still land inside one)
+    proc = _start(tmp_path, 0.3, 8.0)
     n_runs = sum(runs_first.values())
     _wait_for(lambda: sum(len(v) for v in _runs(tmp_path / "log").values()) > n_runs, proc,
               "a task to start")
