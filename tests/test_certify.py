@@ -62,18 +62,20 @@ def test_certify_at_the_start_and_at_the_optimum(mock, objective):
 
 
 @pytest.mark.slow
-def test_least_squares_solver_stays_at_the_bfgs_optimum_and_certifies_it(mock):
-    """LM from BFGS's optimum stays there (the same loss, flux ratios); from the truth the two
-    solvers may end in different local optima of this multimodal loss (on this mock: 508.34
-    BFGS, 510.63 LM, both with |grad| ~ 1e-6), which is why certificates and starts matter."""
+def test_least_squares_solver_from_the_bfgs_optimum_certifies_it(mock):
+    """LM started at BFGS's optimum converges and certifies; it may only lower the loss (BFGS
+    stops where the Cauchy test is met, on a soft direction: 508.34 -> 508.14 on this mock,
+    in 55 LM steps) and barely moves the flux ratios. From the truth the two solvers may end
+    in different local optima of this multimodal loss (508.34 BFGS, 510.63 LM), which is why
+    certificates and starts matter."""
     img = mock.data[None]
     bfgs = fit_cab(mock, images=img, max_steps=400)
     start = (bfgs.model, {k: v[0] for k, v in bfgs.params.items()})
     lm = fit_cab(mock, images=img, init=start, certify=True,
-                 solver=LeastSquaresOptions(max_steps=50))
+                 solver=LeastSquaresOptions(max_steps=300))
     assert lm.converged[0] and lm.certified[0] and bfgs.converged[0]
-    assert abs(lm.losses.min() - bfgs.losses.min()) < 1e-6 * abs(bfgs.losses.min())
-    np.testing.assert_allclose(lm.log_flux_ratios, bfgs.log_flux_ratios, atol=1e-4)
+    assert lm.losses.min() <= bfgs.losses.min() + 1e-9 * abs(bfgs.losses.min())
+    np.testing.assert_allclose(lm.log_flux_ratios, bfgs.log_flux_ratios, atol=0.05)
 
 
 def test_solver_options_by_name():
@@ -110,7 +112,7 @@ def test_polish_finishes_what_bfgs_left_on_a_slope(mock):
     img = mock.data[None]
     short = fit_cab(mock, images=img, solver=BFGSOptions(max_steps=1, restarts=0))
     polished = fit_cab(mock, images=img, solver=BFGSOptions(
-        max_steps=1, restarts=0, polish=LeastSquaresOptions(max_steps=100)))
+        max_steps=1, restarts=0, polish=LeastSquaresOptions(max_steps=300)))
     assert not short.converged[0] and short.grad_norm[0] > 0.1
     assert polished.converged[0] and polished.grad_norm[0] <= 0.1
     assert polished.losses.min() < short.losses.min()
