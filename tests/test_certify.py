@@ -11,13 +11,6 @@ from jaxcab.fit._init import cab_init
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.certify import Certificate, certify
 from jaxcab.fit.optimise import LeastSquaresOptions, loss_function, solver_options
-from jaxcab.mocks import make_mock
-
-
-@pytest.fixture(scope="module")
-def mock():
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
 
 
 @pytest.fixture(scope="module")

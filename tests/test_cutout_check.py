@@ -8,15 +8,7 @@ import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import cab_cutout_check, with_cutout_size
 from jaxcab.fit._inputs import _problem_and_data
 from jaxcab.imaging.cutouts import _quasar_pixels
-from jaxcab.mocks import make_mock
 from jaxcab.observation import Observation
-
-
-@pytest.fixture(scope="module")
-def mock():
-    # the small mock of tests/test_fit.py
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
 
 
 def test_with_cutout_size_remakes_the_cutouts(mock):

@@ -21,7 +21,6 @@ from jaxcab.fit.fisher import (
     profile_fisher,
 )
 from jaxcab.likelihood import ImagePositions, log_likelihood, make_data, make_problem
-from jaxcab.mocks import make_mock
 from jaxcab.stats import ETA, log_flux_ratios
 from jaxcab.vocabulary import JaxcabDeprecationWarning
 
@@ -78,12 +77,6 @@ def test_toy_singular_and_ill_conditioned_fisher_raise_naming_parameters():
 
 
 # ---------------------------------------------------------------------------- the mock
-@pytest.fixture(scope="module")
-def mock():
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
-
-
 @pytest.fixture(scope="module")
 def cab(mock):
     return fisher_forecast(mock, "truth", "cab")

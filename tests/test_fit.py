@@ -45,12 +45,6 @@ MAX_STEPS = 300
 
 
 @pytest.fixture(scope="module")
-def mock():
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
-
-
-@pytest.fixture(scope="module")
 def problem(mock):
     return make_problem(mock.frame, mock.cutouts, mock.psf, mock.supersampling)
 

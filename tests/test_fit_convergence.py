@@ -9,14 +9,7 @@ import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import fit_cab, fit_macromodel
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.optimise import BFGSOptions
-from jaxcab.mocks import make_mock
 from jaxcab.observation import Observation
-
-
-@pytest.fixture(scope="module")
-def mock():
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
 
 
 @pytest.mark.parametrize("value", [0.0, 3.5])

@@ -16,16 +16,9 @@ from jaxcab.imaging.cutouts import Cutout
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
 from jaxcab.imaging.psf import GaussianPSF
-from jaxcab.mocks import make_mock
 from jaxcab.observation import Observation, find_quasar_images, make_observation
 
 STEPS = 40
-
-
-@pytest.fixture(scope="module")
-def mock():
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,6 @@ from jaxcab.fit import CABResult, FitResult, MacroModel, cab_init, macro_params,
 from jaxcab.fit.global_search import PointSourceCandidates, SearchInfo
 from jaxcab.fit.sample import Posterior
 from jaxcab.fit.storage import load_result, save_result
-from jaxcab.mocks import make_mock
 from jaxcab.plots.corner import FluxRatioSet, plot_flux_ratio_corner
 from jaxcab.plots.fit import FitView, fit_view, plot_fit
 from jaxcab.report import format_rows, load_fit, save_fit, table_rows
@@ -23,12 +22,6 @@ from jaxcab.stats import log_flux_ratios
 from jaxcab.vocabulary import JaxcabDeprecationWarning
 
 matplotlib.use("Agg")
-
-
-@pytest.fixture(scope="module")
-def mock():
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
 
 
 def _fake_posterior(fr, d=3):

@@ -11,14 +11,6 @@ import jaxcab  # noqa: F401  (float64)
 from jaxcab.campaign.robustness import combine, mock_key, write_robustness_report
 from jaxcab.campaign.spec import parse_spec
 from jaxcab.fit import CABModel, MacroModel, cab_robustness_check, fit_cab, robust_covariance
-from jaxcab.mocks import make_mock
-
-
-@pytest.fixture(scope="module")
-def mock():
-    # the small mock of tests/test_fit.py
-    return make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                     supersampling=1, source="sersic", source_size_scale=0.3)
 
 
 def test_robust_covariance_adds_each_shift_as_a_direction():
