@@ -40,6 +40,7 @@ import jaxcab  # noqa: F401  (float64)
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, add_noise
 from jaxcab.imaging.pixel_psf import PixelPSF
+from jaxcab.io.lenstronomy import lens_to_lenstronomy
 from jaxcab.light.sersic import Sersic
 from jaxcab.likelihood import frame_log_likelihood, frame_model
 from jaxcab.mass.epl import EPL
@@ -108,13 +109,10 @@ def main():
         jx[name] = median_time(lambda fn=fn, arg=arg: fn(arg), a.repeats)
         print(f"  jaxcab {name:<22s} {1e3 * jx[name]:9.1f} ms   (compile {c:5.1f} s)")
 
-    epl, shear = lens[0], lens[1]
-    e1, e2 = (float(v) for v in epl.ellipticity)
+    lens_list, kw_lens = lens_to_lenstronomy(lens)
+    # written out: jaxcab's exact-b_n Sérsic has no exact lenstronomy counterpart (the
+    # converter refuses it); SERSIC_ELLIPSE's approximate b_n is what a lenstronomy user runs
     se1, se2 = param_util.phi_q2_ellipticity(float(source.phi), float(source.q))
-    kw_lens = [
-        dict(theta_E=1.2, gamma=2.1, e1=e1, e2=e2, center_x=0.0, center_y=0.0),
-        dict(gamma1=float(shear.gamma1), gamma2=float(shear.gamma2)),
-    ]
     sersic = dict(amp=20.0, R_sersic=0.2, n_sersic=1.5, center_x=0.05, center_y=-0.03)
     kw_src = [dict(sersic, e1=se1, e2=se2)]
     t_exp, bkg = float(noise.t_exp), float(noise.sigma_bkg)
@@ -124,7 +122,7 @@ def main():
     im = ImageModel(
         im_data,
         PSF(psf_type="PIXEL", kernel_point_source=kernel()),
-        lens_model_class=LensModel(["EPL", "SHEAR"]),
+        lens_model_class=LensModel(lens_list),
         source_model_class=LightModel(["SERSIC_ELLIPSE"]),
         kwargs_numerics=dict(supersampling_factor=s),
     )
