@@ -13,9 +13,7 @@ Writes a CSV row per mock as it finishes.
 from __future__ import annotations
 
 import argparse
-import csv
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -27,57 +25,35 @@ def main() -> None:
     ap.add_argument("--worst", type=int, default=8)
     ap.add_argument("--random", type=int, default=4)
     args = ap.parse_args()
-    import jax
+    from _calibration_rows import csv_rows, load_row, task_mock_and_images
 
-    from jaxcab.campaign.calibrate import calibration_from_results
-    from jaxcab.campaign.spec import Task
-    from jaxcab.campaign.store import Store
     from jaxcab.fit import fit_cab
     from jaxcab.fit.checks.truth_profile import truth_profile
     from jaxcab.fit.optimise import BFGSOptions
 
-    store = Store(args.store)
-    results = store.results()
-    cal = calibration_from_results(results)
+    results, cal, tasks = load_row(args.store)
     worst = np.argsort(-np.nan_to_num(np.abs(cal.errors).max(axis=1), nan=np.inf))
     pick = list(worst[: args.worst])
     rest = [i for i in range(len(results)) if i not in pick]
     rng = np.random.default_rng(0)
     pick += list(rng.choice(rest, size=min(args.random, len(rest)), replace=False))
-    tasks = {t.id: t for t in store.tasks}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     keys = ["id", "seed", "picked", "max_abs_S", "certified", "loss_free", "loss_pinned",
             "delta_loss", "pin_rms", "pinned_converged", "verdict", "time_s"]
-    with open(out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
+    with csv_rows(args.out, keys) as write:
         for n, i in enumerate(pick):
             t0 = time.perf_counter()
             r = results[i]
-            task = Task.from_dict(tasks[r["id"]].to_dict())
-            mock = task.mock.build()
-            fit = task.fit
-            if fit.get("cab_images") == "noiseless":
-                images = mock.model[None]
-            else:  # the realisation fit_cab drew for the row
-                images = np.asarray(mock.noise_realizations(
-                    1, jax.random.PRNGKey(task.mock.seed)))
-            res = fit_cab(mock, images=images, cab=fit.get("cab_deflector", "sie"),
+            mock, images, fit = task_mock_and_images(tasks[r["id"]])
+            res = fit_cab(mock, images=images, cab=fit["cab_deflector"],
                           solver=BFGSOptions(max_steps=fit["max_steps"]))
             prof = truth_profile(mock, res, images)
-            row = {"id": r["id"], "seed": r["seed"],
+            write({"id": r["id"], "seed": r["seed"],
                    "picked": "worst" if n < args.worst else "random",
                    "max_abs_S": float(np.max(np.abs(prof.errors_free))),
                    "certified": bool(cal.certified[i]), "loss_free": prof.loss_free,
                    "loss_pinned": prof.loss_pinned, "delta_loss": prof.delta_loss,
                    "pin_rms": prof.pin_rms, "pinned_converged": prof.converged,
-                   "verdict": prof.verdict, "time_s": time.perf_counter() - t0}
-            w.writerow(row)
-            fh.flush()
-            print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()
-                   if k != "id"}, flush=True)
-
+                   "verdict": prof.verdict, "time_s": time.perf_counter() - t0})
 
 if __name__ == "__main__":
     main()

@@ -72,6 +72,18 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
     return out, r
 
 
+def cab_images(mock, fit: dict, seed: int) -> np.ndarray:
+    """The frames a task's CAB fit is made on ``(N_s, ny, nx)``: the mock's noiseless model
+    (``cab_images = "noiseless"``) or ``n_realizations`` noise realisations drawn with the
+    task's ``seed`` (``fit_cab``'s own draw), so a script can refit the same images."""
+    import jax
+
+    fit = {**FIT_DEFAULTS, **fit}
+    if fit["cab_images"] == "noiseless":
+        return np.asarray(mock.model)[None]
+    return np.asarray(mock.noise_realizations(fit["n_realizations"], jax.random.PRNGKey(seed)))
+
+
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     import jax
 
@@ -86,9 +98,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     size = fit["cab_cutout_size"]
     if size:
         mock = with_cutout_size(mock, size)
-    images = mock.model[None] if fit["cab_images"] == "noiseless" else None
     r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
-                sample=fit["sample"], images=images,
+                sample=fit["sample"], images=cab_images(mock, fit, seed),
                 sample_options=_nuts_options(fit), sigma_s=sigma_s, c=c,
                 exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
                 n_max=fit["cab_n_max"], cab=fit["cab_deflector"], certify=fit["certify"],
