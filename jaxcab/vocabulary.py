@@ -26,6 +26,14 @@ METHOD_LABELS = {"epl_shear": "EPL + shear", "epl_shear_multipoles": "EPL + shea
 MACRO_INITS = ("generic", "truth")
 #: old method spelling -> its name now
 OLD_METHODS = {"macro": "epl_shear", "macro_multipoles": "epl_shear_multipoles"}
+#: the optimisers of a fit (:mod:`jaxcab.fit.optimise`): BFGS on the loss, then the
+#: least-squares solvers on the residual vector
+LEAST_SQUARES_SOLVERS = ("levenberg_marquardt", "dogleg", "gauss_newton")
+SOLVERS = ("bfgs", *LEAST_SQUARES_SOLVERS)
+#: the CAB deflectors (:class:`~jaxcab.fit.setups.CABModel`): SIE + MST, SIS + MST
+CAB_DEFLECTORS = ("sie", "sis")
+#: what a calibration's CAB fits are made on (:mod:`jaxcab.campaign.calibrate`)
+CAB_IMAGES = ("noisy", "noiseless")
 
 
 class JaxcabDeprecationWarning(DeprecationWarning):

@@ -19,6 +19,7 @@ is a property of the set-up, not of a user's data.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import json
 from pathlib import Path
@@ -79,6 +80,7 @@ class Calibration:
         """Ids of the mocks left out of the estimates (failed, unconverged or uncertified)."""
         return tuple(i for i, u in zip(self.ids, self.used, strict=True) if not u)
 
+    @functools.cached_property
     def _estimate(self) -> tuple[float, float]:
         if self.n_used == 0:
             return float("nan"), float("nan")
@@ -86,15 +88,15 @@ class Calibration:
 
     @property
     def sigma_s(self) -> float:
-        return self._estimate()[0]
+        return self._estimate[0]
 
     @property
     def c(self) -> float:
-        return self._estimate()[1]
+        return self._estimate[1]
 
     @property
     def pcc(self) -> float:
-        s, c = self._estimate()
+        s, c = self._estimate
         return float(np.sign(c) * c**2 / s**2) if s > 0 else float("nan")
 
     @property

@@ -10,6 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from jaxcab.vocabulary import CAB_DEFLECTORS, CAB_IMAGES, SOLVERS
+
 
 def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``campaign {run,status,report}`` to an ``argparse`` sub-parser set; the handler is
@@ -59,12 +61,11 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cutout-size", type=int, default=40, help="pixels")
     p.add_argument("--pixel-scale", type=float, default=0.05, help="arcsec")
     p.add_argument("--psf-sigma", type=float, default=0.08, help="arcsec")
-    p.add_argument("--cab", default="sie", choices=("sie", "sis"))
+    p.add_argument("--cab", default="sie", choices=CAB_DEFLECTORS)
     p.add_argument("--p-min", type=float, default=5e5)
     p.add_argument("--supersampling", type=int, default=1)
-    p.add_argument("--images", default="noisy", choices=("noisy", "noiseless"))
-    p.add_argument("--solver", default="bfgs",
-                   choices=("bfgs", "levenberg_marquardt", "dogleg", "gauss_newton"))
+    p.add_argument("--images", default="noisy", choices=CAB_IMAGES)
+    p.add_argument("--solver", default="bfgs", choices=SOLVERS)
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--scheduler", default=None, help="a running Dask scheduler's address")

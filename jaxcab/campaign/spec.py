@@ -40,13 +40,20 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from jaxcab.fit.optimise import SOLVERS
 from jaxcab.fit.sample import NUTSOptions
-from jaxcab.fit.setups import CAB_DEFLECTORS
 from jaxcab.mocks.make import CASES, check_mock_options
 from jaxcab.mocks.suites import PAPER27_CASES, SUITES, MockSpec, suite_specs
 from jaxcab.stats import DEFAULT_PCC, DEFAULT_SIGMA_S
-from jaxcab.vocabulary import MACRO_INITS, METHODS, OLD_METHODS, method_name
+from jaxcab.vocabulary import (
+    CAB_DEFLECTORS,
+    CAB_IMAGES,
+    LEAST_SQUARES_SOLVERS,
+    MACRO_INITS,
+    METHODS,
+    OLD_METHODS,
+    SOLVERS,
+    method_name,
+)
 from jaxcab.vocabulary import MACRO_METHODS as MODELS
 
 FIT_DEFAULTS: dict[str, Any] = dict(
@@ -194,8 +201,8 @@ def _check_fit(fit: dict, where: str) -> dict:
         raise ValueError(f"{where}: fit.cab_cutout_size must be 0 (the mock's) or >= 10 "
                          f"pixels, got {out['cab_cutout_size']}")
     for key, allowed in (("cab_deflector", CAB_DEFLECTORS), ("solver", SOLVERS),
-                         ("polish", ("none", *SOLVERS[1:])),
-                         ("cab_images", ("noisy", "noiseless"))):
+                         ("polish", ("none", *LEAST_SQUARES_SOLVERS)),
+                         ("cab_images", CAB_IMAGES)):
         if out[key] not in allowed:
             raise ValueError(f"{where}: fit.{key} must be one of {allowed}, got {out[key]!r}")
     if not isinstance(out["certify"], bool):

@@ -31,10 +31,10 @@ from jaxcab.fit.optimise import max_steps_option, minimise
 from jaxcab.fit.resample import residual_realizations
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
 from jaxcab.fit.sample import sample_posterior
-from jaxcab.fit.setups import CAB_DEFLECTORS
 from jaxcab.fit.uncertainty import DEFAULT_SIGMA_S, cab_laplace, cab_uncertainty
 from jaxcab.observation import Observation
 from jaxcab.stats import geometric_median
+from jaxcab.vocabulary import CAB_DEFLECTORS
 
 
 def fit_cab(
@@ -94,6 +94,8 @@ def fit_cab(
     if sample not in (False, True, "laplace"):
         raise ValueError(f"sample must be False, True (NUTS) or 'laplace', got {sample!r}")
     check_source(mock_or_data)
+    if cab not in CAB_DEFLECTORS:
+        raise ValueError(f"cab must be one of {CAB_DEFLECTORS}, got {cab!r}")
     if images is None:
         if n_realizations < 1:
             raise ValueError(f"n_realizations must be >= 1, got {n_realizations}")
@@ -121,8 +123,6 @@ def fit_cab(
     if n_max is not None:
         setup = dataclasses.replace(setup, n_max=n_max)
     if cab != setup.deflector:
-        if cab not in CAB_DEFLECTORS:
-            raise ValueError(f"cab must be one of {CAB_DEFLECTORS}, got {cab!r}")
         setup, params0 = setup.with_deflector(cab, params0)
     opt = minimise(setup, problem, data, params0, n_starts=n_starts,
                    key=jax.random.PRNGKey(seed),

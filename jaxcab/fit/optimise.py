@@ -60,6 +60,7 @@ from jaxcab._checks import is_int
 from jaxcab.likelihood.imaging import log_likelihood
 from jaxcab.likelihood.positions import ImagePositions, image_position_residuals
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
+from jaxcab.vocabulary import LEAST_SQUARES_SOLVERS, SOLVERS
 
 #: parameters spread by the multi-start (the source scales: the Sérsic + shapelets
 #: likelihood has several maxima in them)
@@ -174,10 +175,8 @@ TRACE_COUNT: collections.Counter = collections.Counter()
 
 
 #: optimistix solvers by :attr:`BFGSOptions.method` / :attr:`LeastSquaresOptions.method`
-_SOLVERS = {"bfgs": optx.BFGS, "levenberg_marquardt": optx.LevenbergMarquardt,
-            "dogleg": optx.Dogleg, "gauss_newton": optx.GaussNewton}
-#: the solver names :func:`solver_options` takes
-SOLVERS = tuple(_SOLVERS)
+_SOLVERS = dict(zip(SOLVERS, (optx.BFGS, optx.LevenbergMarquardt, optx.Dogleg,
+                              optx.GaussNewton), strict=True))
 
 
 @eqx.filter_jit
@@ -204,11 +203,11 @@ def _minimise_batch(objective: Objective, u_c, t_mat, z0, d, var, fixed, noise, 
             sol = optx.minimise(fn, solver, z_start, args, max_steps=max_steps, throw=False)
             # the gradient at the last accepted point (the solver's own: no extra evaluation)
             grad = sol.state.f_info.grad
+            loss = fn(sol.value, args)
         else:
             sol = optx.least_squares(fn_residuals, solver, z_start, args, max_steps=max_steps,
                                      throw=False)
-            grad = jax.grad(fn)(sol.value, args)
-        loss = fn(sol.value, args)
+            loss, grad = jax.value_and_grad(fn)(sol.value, args)
         ok = (sol.result == optx.RESULTS.successful) & jnp.isfinite(loss)
         g = jnp.sqrt(jnp.sum(grad ** 2))
         return _Batch(u_c + t_mat @ sol.value, sol.value, loss, ok, g, sol.stats["num_steps"])
@@ -291,9 +290,9 @@ class LeastSquaresOptions(BFGSOptions):
 
     def __post_init__(self):
         super().__post_init__()
-        if self.method not in _SOLVERS or self.method == "bfgs":
+        if self.method not in LEAST_SQUARES_SOLVERS:
             raise ValueError(f"LeastSquaresOptions.method must be one of "
-                             f"{[m for m in _SOLVERS if m != 'bfgs']}, got {self.method!r}")
+                             f"{list(LEAST_SQUARES_SOLVERS)}, got {self.method!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -354,7 +353,7 @@ def solver_options(method: str = "bfgs", **fields) -> BFGSOptions:
     """The options object of a solver name (:data:`SOLVERS`) with ``fields``."""
     if method == "bfgs":
         return BFGSOptions(**fields)
-    if method not in _SOLVERS:
+    if method not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {method!r}")
     return LeastSquaresOptions(method=method, **fields)
 

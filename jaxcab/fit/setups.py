@@ -73,6 +73,7 @@ from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
 from jaxcab.stats import log_flux_ratios
+from jaxcab.vocabulary import CAB_DEFLECTORS
 
 MULTIPOLE_ORDERS = (1, 3, 4)
 T_RANGE = (0.1, 1.9)
@@ -320,10 +321,6 @@ def macro_params(lens_params, source: Params, x_images, y_images, *, multipoles:
 #: rms of the CAB gauge term (mean log|lambda_rad| about the initial guess): see
 #: :meth:`CABModel.gauge_penalty`
 CAB_GAUGE_WIDTH = 1e-3
-
-#: the CAB deflectors of :class:`CABModel`: ``"sie"`` (SIE + MST, free dtan_lambda_tan; paper
-#: Eq. CAB_SIE+MST) and ``"sis"`` (SIS + MST, dtan_lambda_tan = 0; Eq. CAB_SIS+MST)
-CAB_DEFLECTORS = ("sie", "sis")
 
 
 def _signs_of(values) -> np.ndarray:
