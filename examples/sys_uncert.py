@@ -49,6 +49,9 @@ ROWS = [
                                     psf_sigma=0.12), 30),
     ("c2.5-multipoles-pix25", dict(**NO_POLISH, case="multipoles_physical", cutout_size=100,
                                    pixel_scale=0.025), 10),
+    # the 25 mas row without noise (2.5" = 100 px cutouts: 4x the pixels of the 50 mas row)
+    ("c2.5-multipoles-pix25-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical",
+                                                     cutout_size=100, pixel_scale=0.025), 30),
 ]
 
 

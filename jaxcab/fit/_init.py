@@ -11,7 +11,12 @@ import numpy as np
 from jaxcab.fit._inputs import image_positions as images_of
 from jaxcab.fit._inputs import truth_source
 from jaxcab.fit.results import FitResult
-from jaxcab.fit.setups import CABModel, cab_model_from_lens, with_lens_light
+from jaxcab.fit.setups import (
+    SATELLITE_LIGHT_KEYS,
+    CABModel,
+    cab_model_from_lens,
+    with_lens_light,
+)
 from jaxcab.mocks.mock import Mock
 
 _truth_source = truth_source
@@ -55,13 +60,17 @@ def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     smooth lens at the true image positions, the true source), a :class:`FitResult` (of the
     fitted macro lens at the fitted image positions, its source: the paper's advice), or a
     ``(CABModel, params)`` pair given as is. Lens light: a :class:`FitResult` passes on its
-    fitted lens light (``lens_light="auto"``); otherwise see
+    fitted lens light and its satellite's light (``lens_light="auto"``; the satellite's mass
+    is the CAB's to absorb); otherwise see
     :func:`lens_light_components`."""
     model, params = _cab_init(mock, init)
-    if isinstance(init, FitResult) and init.model.n_lens_light and lens_light == "auto":
-        ll = {k: jnp.asarray(v) for k, v in init.params.items() if k.startswith("lens_light_")}
-        return dataclasses.replace(model, n_lens_light=init.model.n_lens_light), {
-            **params, **ll}
+    sat_light = isinstance(init, FitResult) and getattr(init.model, "satellite_light", False)
+    if isinstance(init, FitResult) and (init.model.n_lens_light or sat_light) \
+            and lens_light == "auto":
+        ll = {k: jnp.asarray(v) for k, v in init.params.items()
+              if k.startswith("lens_light_") or (sat_light and k in SATELLITE_LIGHT_KEYS)}
+        return dataclasses.replace(model, n_lens_light=init.model.n_lens_light,
+                                   satellite_light=sat_light), {**params, **ll}
     if isinstance(init, tuple) and lens_light == "auto":
         return model, params
     comps = lens_light_components(mock, lens_light)

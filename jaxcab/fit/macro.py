@@ -20,6 +20,7 @@ from jaxcab.fit._init import _truth_source, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.global_search import check_image_positions, search_starts
 from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, max_steps_option, minimise
+from jaxcab.fit.priors import as_priors
 from jaxcab.fit.results import FitResult
 from jaxcab.fit.sample import NUTSOptions, sample_posterior
 from jaxcab.fit.setups import CABModel, MacroModel, lens_light_params, macro_params
@@ -49,7 +50,36 @@ def _derived_macro(model: MacroModel, params) -> dict[str, float]:
         for m in (1, 3, 4):
             a, ph = amplitude_angle(params[f"multipole_{m}"], m)
             out[f"a{m}"], out[f"phi{m}"] = float(a), float(ph)
+    if model.satellite:
+        c = params["satellite_center"]
+        out.update(satellite_theta_E=float(params["satellite_theta_E"]),
+                   satellite_x=float(c[0]), satellite_y=float(c[1]))
     return out
+
+
+def satellite_params(satellite) -> tuple[dict, bool]:
+    """``(entries, with_light)``: the satellite's start entries from a dict ``theta_E``,
+    ``center_x``, ``center_y`` (arcsec) and, for its light, ``R_sersic`` (arcsec) and
+    ``n_sersic``. ``ValueError`` / ``TypeError`` for a malformed one."""
+    if not isinstance(satellite, dict):
+        raise TypeError(f"satellite must be a dict (theta_E, center_x, center_y[, R_sersic, "
+                        f"n_sersic]) or None, got {type(satellite).__name__}")
+    need, light = ("theta_E", "center_x", "center_y"), ("R_sersic", "n_sersic")
+    missing = [k for k in need if k not in satellite]
+    unknown = sorted(set(satellite) - set(need) - set(light))
+    if missing or unknown:
+        raise ValueError(f"satellite needs {need} (and for its light {light}); missing "
+                         f"{missing}, unknown {unknown}")
+    with_light = any(k in satellite for k in light)
+    if with_light and not all(k in satellite for k in light):
+        raise ValueError(f"satellite light needs both {light}, got {sorted(satellite)}")
+    v = {k: float(satellite[k]) for k in satellite}
+    out = {"satellite_theta_E": jnp.asarray(v["theta_E"], jnp.float64),
+           "satellite_center": jnp.array([v["center_x"], v["center_y"]], jnp.float64)}
+    if with_light:
+        out.update(satellite_light_R_sersic=jnp.asarray(v["R_sersic"], jnp.float64),
+                   satellite_light_n_sersic=jnp.asarray(v["n_sersic"], jnp.float64))
+    return out, with_light
 
 
 def fit_macromodel(
@@ -69,6 +99,8 @@ def fit_macromodel(
     sample_options: NUTSOptions | dict | None = None,
     lens_light="auto",
     n_max: int = 5,
+    satellite: dict | None = None,
+    priors=(),
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
@@ -96,7 +128,12 @@ def fit_macromodel(
     light, elliptical Sérsics solved linearly with the other amplitudes (see
     :func:`lens_light_components`; default ``"auto"``: modelled on a mock made with it, its
     true shapes as the initial guess for every ``init``). ``n_max``: the shapelet order of
-    the source (the paper's 5). Other keywords go to :func:`~jaxcab.fit.optimise.minimise`.
+    the source (the paper's 5). ``satellite``: a satellite SIS (a dict ``theta_E``,
+    ``center_x``, ``center_y``: its start; with ``R_sersic``, ``n_sersic`` also its light, a
+    circular Sérsic tied to its centre). ``priors``: :class:`~jaxcab.fit.priors.GaussianPrior`
+    s (or their field tuples / dicts) on physical quantities (e.g. a published model's
+    ``GaussianPrior("gamma", 2.1, 0.1)``). Other keywords go to
+    :func:`~jaxcab.fit.optimise.minimise`.
     ``TypeError`` for arguments of the wrong type (``init=None``, the old spelling of
     ``"generic"``, is read with a deprecation warning).
     """
@@ -109,11 +146,15 @@ def fit_macromodel(
     nuts_options = NUTSOptions.of(sample_options, what="sample_options")
     inp = fit_inputs(mock_or_data)
     mock, problem, data = inp.source, inp.problem, inp.data
-    setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max)
+    sat0, sat_light = satellite_params(satellite) if satellite is not None else ({}, False)
+    setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max,
+                       satellite=satellite is not None, satellite_light=sat_light,
+                       priors=as_priors(priors))
     x_obs, y_obs = check_image_positions(
         *((inp.x_images, inp.y_images) if image_positions is None else image_positions))
     comps = lens_light_components(mock, lens_light, (x_obs, y_obs))
-    ll0 = None if comps is None else lens_light_params(comps)  # the lens-light guess
+    # the guesses of the lens light and the satellite
+    ll0 = {**({} if comps is None else lens_light_params(comps)), **sat0}
     if comps is not None:
         setup = dataclasses.replace(setup, n_lens_light=len(comps))
     positions = ImagePositions(sigma_astro)
@@ -139,7 +180,9 @@ def fit_macromodel(
     elif isinstance(init, dict):
         params0 = dict(init)
         if not any(k.startswith("lens_light_") for k in params0):
-            params0.update(ll0 or {})
+            params0.update({k: v for k, v in ll0.items() if k.startswith("lens_light_")})
+        for k, v in sat0.items():
+            params0.setdefault(k, v)
         setup.space.validate(params0)  # names, shapes, domains, finite: ValueError
     else:
         raise TypeError(f"init must be 'generic', 'truth' or a parameter dict, got "

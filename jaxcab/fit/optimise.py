@@ -76,7 +76,7 @@ DEFAULT_GTOL = 0.1
 class Objective(eqx.Module):
     """The loss of a fit set-up, optimistix style: ``objective(u, data)`` = ``-log L``
     (imaging, plus the image-position term with ``positions``) + a weak Gaussian prior
-    ``|u - u_ref|² / (2 prior_width²)`` + the set-up's gauge penalty, for unconstrained
+    ``|u - u_ref|² / (2 prior_width²)`` + the set-up's gauge and prior penalty, for unconstrained
     parameters ``u`` (n,) and one (non-batched) :class:`CutoutData`."""
 
     setup: eqx.Module
@@ -90,19 +90,19 @@ class Objective(eqx.Module):
         lens, src, ps = self.setup.build(params)
         res = log_likelihood(self.problem, data, lens, src, ps, positions=self.positions)
         prior = 0.5 * jnp.sum(((u - self.u_ref) / self.prior_width) ** 2) \
-            + self.setup.gauge_penalty(u, self.u_ref)
+            + self.setup.penalty(u, self.u_ref, params)
         return -res.log_likelihood + prior
 
     def residuals(self, u: Float[Array, " n"], data: CutoutData) -> Float[Array, " m"]:
         """The loss as a sum of squares, ``loss = 0.5 * sum(residuals²)``: the normalised
         pixel residuals, the image-position residuals (with ``positions``), the weak prior's
-        ``(u - u_ref) / prior_width`` and the set-up's gauge residuals (what the
+        ``(u - u_ref) / prior_width`` and the set-up's gauge and prior residuals (what the
         least-squares solvers of :class:`LeastSquaresOptions` work on)."""
         params = self.setup.space.to_constrained(u)
         lens, src, ps = self.setup.build(params)
         res = log_likelihood(self.problem, data, lens, src, ps)
         parts = [res.residuals.ravel(), (u - self.u_ref) / self.prior_width,
-                 self.setup.gauge_residuals(u, self.u_ref)]
+                 self.setup.penalty_residuals(u, self.u_ref, params)]
         if self.positions is not None:
             parts.append(image_position_residuals(lens, ps, self.positions))
         return jnp.concatenate(parts)

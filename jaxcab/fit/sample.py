@@ -94,7 +94,8 @@ def log_density(model, problem: CutoutProblem, data: CutoutData, *,
         res = log_likelihood(problem, data, *model.build(params), positions=positions,
                              marginalize=marginalize)
         lp = res.log_likelihood + space.log_det_jacobian(u)
-        lp = lp - 0.5 * jnp.sum(((u - u_ref) / prior_width) ** 2) - model.gauge_penalty(u, u_ref)
+        lp = lp - 0.5 * jnp.sum(((u - u_ref) / prior_width) ** 2) \
+            - model.penalty(u, u_ref, params)
         if log_prior is not None:
             lp = lp + log_prior(params)
         return jnp.where(jnp.isfinite(lp), lp, -jnp.inf)  # NUTS rejects, never propagates NaN

@@ -35,7 +35,12 @@ Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms
   amplitudes are solved linearly with the source's and the quasars'
   (:class:`~jaxcab.likelihood.lens_light.SourceAndLensLight`). In the CAB set-up one global
   lens-light model serves all cutouts (each evaluates it in its own sky coordinates). Add
-  it to a set-up and its parameters with :func:`with_lens_light`.
+  it to a set-up and its parameters with :func:`with_lens_light`;
+- satellite (macro, ``satellite=True``): an SIS ``satellite_theta_E`` (arcsec, log) at
+  ``satellite_center`` (x, y); its light (``satellite_light=True``, macro and CAB): a
+  circular Sérsic at ``satellite_center`` with ``satellite_light_R_sersic`` (arcsec, log) and
+  ``satellite_light_n_sersic`` (in (0.5, 8)), its amplitude solved linearly after the lens
+  light's.
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxcab._checks import is_int
+from jaxcab.fit.priors import GaussianPrior, as_priors, prior_residuals
 from jaxcab.fit.transforms import (
     Ellipticity,
     Identity,
@@ -72,6 +78,7 @@ from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
+from jaxcab.mass.sis import SIS
 from jaxcab.stats import log_flux_ratios
 from jaxcab.vocabulary import CAB_DEFLECTORS
 
@@ -105,6 +112,24 @@ def _lens_light_transforms(n: int):
     return tr, shapes
 
 
+#: the parameters of a satellite's light (:func:`build_satellite_light`)
+SATELLITE_LIGHT_KEYS = ("satellite_center", "satellite_light_R_sersic",
+                        "satellite_light_n_sersic")
+
+
+def _satellite_transforms(mass: bool, light: bool):
+    tr, shapes = {}, {}
+    if mass or light:
+        tr["satellite_center"], shapes["satellite_center"] = Identity(), (2,)
+    if mass:
+        tr["satellite_theta_E"], shapes["satellite_theta_E"] = Positive(), ()
+    if light:
+        tr.update(satellite_light_R_sersic=Positive(),
+                  satellite_light_n_sersic=Interval(*N_SERSIC_RANGE))
+        shapes.update(satellite_light_R_sersic=(), satellite_light_n_sersic=())
+    return tr, shapes
+
+
 def _check_n_lens_light(owner: str, n) -> None:
     if not is_int(n) or n < 0:
         raise ValueError(f"{owner}.n_lens_light must be an integer >= 0, got {n!r}")
@@ -129,12 +154,24 @@ def build_lens_light(params: Params, n: int):
     return light
 
 
-def build_light(params: Params, n_max: int, n_lens_light: int):
-    """The likelihood's ``source_light``: the source, with the lens light if any."""
+def build_satellite_light(params: Params) -> Sersic:
+    """The satellite's light: a circular Sérsic at ``satellite_center`` (unit amplitude)."""
+    c = params["satellite_center"]
+    return Sersic(1.0, params["satellite_light_R_sersic"], params["satellite_light_n_sersic"],
+                  1.0, 0.0, c[0], c[1])
+
+
+def build_light(params: Params, n_max: int, n_lens_light: int, satellite_light: bool = False):
+    """The likelihood's ``source_light``: the source, with the lens light if any (the
+    ``n_lens_light`` Sérsics of the main deflector, then the satellite's)."""
     source = build_source(params, n_max)
-    if n_lens_light == 0:
+    parts = [build_lens_light(params, n_lens_light)] if n_lens_light else []
+    if satellite_light:
+        parts.append(build_satellite_light(params))
+    if not parts:
         return source
-    return SourceAndLensLight(source, build_lens_light(params, n_lens_light))
+    light = parts[0] if len(parts) == 1 else parts[0] + parts[1]
+    return SourceAndLensLight(source, light)
 
 
 def lens_light_params(components) -> Params:
@@ -231,31 +268,61 @@ class AbstractSetup(eqx.Module):
         one): the penalty is half their sum of squares."""
         return jnp.zeros((0,))
 
-    def gauge_penalty(self, u, u_ref):
-        """``0.5 * sum(gauge_residuals²)``: the loss term on the set-up's flat directions."""
-        return 0.5 * jnp.sum(self.gauge_residuals(u, u_ref) ** 2)
+    def prior_residuals(self, params: Params) -> Float[Array, " k"]:
+        """Residuals of the set-up's priors on physical quantities (none unless it has
+        :class:`~jaxcab.fit.priors.GaussianPrior` s): ``-log prior`` is half their sum of
+        squares, up to a constant."""
+        return prior_residuals(getattr(self, "priors", ()), params)
+
+    def penalty_residuals(self, u, u_ref, params: Params | None = None) -> Float[Array, " k"]:
+        """The gauge and prior residuals (``params`` = ``space.to_constrained(u)``, computed
+        if not given)."""
+        params = self.space.to_constrained(u) if params is None else params
+        return jnp.concatenate([self.gauge_residuals(u, u_ref), self.prior_residuals(params)])
+
+    def penalty(self, u, u_ref, params: Params | None = None):
+        """``0.5 * sum(penalty_residuals²)``: the loss term of the set-up's flat directions
+        and priors."""
+        return 0.5 * jnp.sum(self.penalty_residuals(u, u_ref, params) ** 2)
 
     def build(self, params: Params):
         """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`
         (``source_light`` a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` with
         lens light)."""
-        return (self.lens(params), build_light(params, self.n_max, self.n_lens_light),
-                build_point_sources(params))
+        light = build_light(params, self.n_max, self.n_lens_light,
+                            getattr(self, "satellite_light", False))
+        return self.lens(params), light, build_point_sources(params)
 
 
 class MacroModel(AbstractSetup):
-    """EPL + shear (+ multipoles m = 1, 3, 4 with ``multipoles=True``), Sérsic + shapelets
-    (``n_max``) source, ``n_images`` free point sources. :meth:`build` maps a parameter dict
-    (names in the module docstring) to ``(lens, source_light, point_sources)``."""
+    """EPL + shear (+ multipoles m = 1, 3, 4 with ``multipoles=True``; + a satellite SIS
+    with ``satellite=True``, its light a circular Sérsic at its centre with
+    ``satellite_light=True``), Sérsic + shapelets (``n_max``) source, ``n_images`` free point
+    sources; ``priors``: :class:`~jaxcab.fit.priors.GaussianPrior` s on physical quantities.
+    :meth:`build` maps a parameter dict (names in the module docstring) to
+    ``(lens, source_light, point_sources)``."""
 
     multipoles: bool = eqx.field(static=True, default=False)
     n_max: int = eqx.field(static=True, default=5)
     n_images: int = eqx.field(static=True, default=4)
     n_lens_light: int = eqx.field(static=True, default=0)
+    satellite: bool = eqx.field(static=True, default=False)
+    satellite_light: bool = eqx.field(static=True, default=False)
+    priors: tuple[GaussianPrior, ...] = eqx.field(static=True, default=(),
+                                                   converter=as_priors)
 
     def __check_init__(self):
         _check_n_lens_light("MacroModel", self.n_lens_light)
         check_n_max("MacroModel", self.n_max)
+        if self.satellite_light and not self.satellite:
+            raise ValueError("MacroModel: satellite_light=True needs satellite=True (its light "
+                             "is centred on the satellite's mass)")
+        names = self.space.names
+        for p in self.priors:
+            if p.entry not in names:
+                raise ValueError(f"MacroModel: a prior on {p.quantity!r} needs the parameter "
+                                 f"{p.entry!r}, which this set-up does not have (multipoles="
+                                 f"{self.multipoles}, satellite={self.satellite})")
 
     @property
     def space(self) -> ParameterSpace:
@@ -270,6 +337,9 @@ class MacroModel(AbstractSetup):
             for m in MULTIPOLE_ORDERS:
                 tr[f"multipole_{m}"] = Identity()
                 shapes[f"multipole_{m}"] = (2,)
+        sat_tr, sat_shapes = _satellite_transforms(self.satellite, self.satellite_light)
+        tr.update(sat_tr)
+        shapes.update(sat_shapes)
         return ParameterSpace.create(tr, shapes)
 
     def lens(self, params: Params):
@@ -282,6 +352,9 @@ class MacroModel(AbstractSetup):
                 a_m, phi_m = amplitude_angle(params[f"multipole_{m}"], m)
                 lens = lens + EllipticalMultipole(m, a_m, phi_m, q, phi, params["theta_E"],
                                                   cx, cy)
+        if self.satellite:
+            c = params["satellite_center"]
+            lens = lens + SIS(params["satellite_theta_E"], c[0], c[1])
         return lens
 
     def magnifications(self, params: Params) -> Float[Array, " n_images"]:
@@ -354,6 +427,7 @@ class CABModel(AbstractSetup):
     n_max: int = eqx.field(static=True, default=5)
     n_lens_light: int = eqx.field(static=True, default=0)
     deflector: str = eqx.field(static=True, default="sie")
+    satellite_light: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         if self.deflector not in CAB_DEFLECTORS:
@@ -412,6 +486,9 @@ class CABModel(AbstractSetup):
         ll_tr, ll_shapes = _lens_light_transforms(self.n_lens_light)
         tr.update(ll_tr)
         shapes.update(ll_shapes)
+        sat_tr, sat_shapes = _satellite_transforms(False, self.satellite_light)
+        tr.update(sat_tr)
+        shapes.update(sat_shapes)
         return ParameterSpace.create(tr, shapes)
 
     def gauge_residuals(self, u, u_ref):
