@@ -1,30 +1,50 @@
-"""Real quads: HST F814W data + JWST MIRI flux ratios through what jaxcab's public API fits today.
+"""Real quads end to end: an HST F814W image in, CAB flux ratios out, against JWST MIRI.
 
-For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_quads``): the
-observation (HST frame kept exactly, RA to the left; pixel PSF with samana's PSF variance
-map), the macromodel ``fit_macromodel(obs, "epl_shear")`` (one Sérsic lens light, as the
-fit layer's ``lens_light="auto"`` gives) and, with ``--cab N``, ``fit_cab(obs, init=macro,
-n_realizations=N)``; then the fitted theta_E / slope / shear beside the published start values
-and the predicted F_ij = ln(f_i/f_j) against MIRI with delta F = (F_pred - F_MIRI) / sigma_MIRI.
+For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_quads``):
 
-NOT the published model: the real lenses need features the fit layer does not have yet
-(several lens-light Sérsics, PSJ1606's satellite SIS with its priors, m = 1, 3, 4
-multipoles, the 5 mas image-position prior); disagreements here are model failures first.
+1. the observation: the HST frame as it is (RA to the left, lenstronomy's pixel-to-sky map),
+   the pixel PSF with samana's PSF variance map, 2" cutouts;
+2. the macromodel from the data: EPL + shear + multipoles m = 1, 3, 4 (``--model``), the
+   published model's lens light (one Sérsic, plus ``--lens-light N`` extra concentric ones),
+   PSJ1606's satellite SIS with its light tied to it, the published run's priors (slope,
+   axis ratio, multipoles, satellite), a 5 mas image-position term; started from the
+   published model's *start* values (``--init published``: its initial guess, not its
+   result) or from the image positions alone (``--init generic``: the global search); its
+   Laplace sigma (half-width of the central 50%);
+3. the CAB started from that macromodel (it inherits the lens light): ``--cab N`` residual
+   resamplings (the paper's 30), Sigma_stat from the Laplace covariance, Sigma_sys from
+   jaxcab's default calibration (``jaxcab.stats.DEFAULT_SIGMA_S``: baseline mocks at 50 mas
+   pixels and an 80 mas PSF, *not* calibrated for these HST data: say so beside the result);
+4. per lens ``<out>/<lens>/``: ``summary.json`` (every number below), ``cutouts.png`` (data,
+   model, normalised residuals per cutout, macromodel and CAB), the fits (``macro.npz``,
+   ``cab.npz``); for all lenses ``table.md`` and ``ratios.png`` (predicted vs measured).
 
-Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--cab N] [--fast]``.
+Nothing reads a truth: these are real data. Resumable: a lens whose ``summary.json``
+exists is not refitted (``--force`` refits it), so an interrupted run keeps finished lenses.
+
+Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--out DIR] [--cab 30]
+[--init published|generic] [--model epl_shear_multipoles] [--lens-light 0] [--max-steps 500]
+[--starts 4] [--force]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 import jaxcab
+from jaxcab._runtime import enable_compilation_cache
 from jaxcab.io.real_quads import SHARED_LENSES, find_real_quads, load_real_quad
 from jaxcab.stats import PAIR_LABELS
+
+#: image-position uncertainty of the published fits (arcsec)
+SIGMA_ASTRO = 0.005
+#: |delta F| levels of the flags (sigma)
+LEVELS = (3.0, 5.0)
 
 
 def default_root() -> Path:
@@ -34,52 +54,238 @@ def default_root() -> Path:
     return root
 
 
-def report(lens: str, q, macro, cab, wall: float) -> str:
+def cutout_maps(obs, result, params=None) -> dict:
+    """Data, model and normalised residuals ``(4, H, W)`` of a fit on the observation's own
+    cutouts, its imaging chi² and the number of pixels."""
+    import jax.numpy as jnp
+
+    from jaxcab.likelihood import log_likelihood
+
+    inp = jaxcab.fit.fit_inputs(obs)
+    params = result.params if params is None else params
+    p = {k: jnp.asarray(v) for k, v in params.items()}
+    res = log_likelihood(inp.problem, inp.data, *result.model.build(p))
+    mask = np.asarray(inp.problem.mask).reshape(np.shape(res.model))
+    return {"data": np.where(mask, np.asarray(inp.data.data).reshape(mask.shape), np.nan),
+            "model": np.where(mask, np.asarray(res.model), np.nan),
+            "residual": np.where(mask, np.asarray(res.residuals), np.nan),
+            "chi2": float(res.chi2), "n_pixels": int(res.n_pixels)}
+
+
+def fit_lens(q, args) -> tuple[dict, object, object]:
+    """The macromodel and CAB fits of one :class:`~jaxcab.io.real_quads.RealQuad`."""
+    multipoles = args.model == "epl_shear_multipoles"
+    comps = q.lens_light_components()
+    base = comps[0]
+    for k in range(args.lens_light):  # extra concentric Sérsics, generic shapes
+        comps.append({**base, "R_sersic": base["R_sersic"] * (0.3, 3.0, 0.1)[k % 3],
+                      "n_sersic": 1.0 + 2.0 * (k % 2)})
+    init = q.start_params(multipoles=multipoles) if args.init == "published" else "generic"
+    t0 = time.time()
+    macro = jaxcab.fit_macromodel(
+        q.observation, args.model, init=init, lens_light=comps, satellite=q.satellite(),
+        priors=q.priors(multipoles=multipoles), sigma_astro=SIGMA_ASTRO,
+        n_starts=args.starts, max_steps=args.max_steps, sample="laplace")
+    t_macro = time.time() - t0
+    print(f"  macromodel: {t_macro:.0f} s, loss {macro.loss:.1f}, converged {macro.converged}, "
+          f"|grad| {macro.grad_norm:.2g}", flush=True)
+    cab, t_cab = None, 0.0
+    if args.cab:
+        t1 = time.time()
+        cab = jaxcab.fit_cab(q.observation, n_realizations=args.cab, init=macro,
+                             max_steps=args.max_steps, sample="laplace", certify=True)
+        t_cab = time.time() - t1
+        print(f"  CAB: {t_cab:.0f} s, {int(np.sum(cab.converged))}/{args.cab} converged",
+              flush=True)
+    return {"macro_s": t_macro, "cab_s": t_cab}, macro, cab
+
+
+def _sigma(result) -> list | None:
+    return None if result is None or result.sigma is None else np.asarray(result.sigma).tolist()
+
+
+def summarise(q, macro, cab, times: dict, args) -> dict:
     f_obs, c_obs = q.log_flux_ratios()
     s_obs = np.sqrt(np.diag(c_obs))
+    obs = q.observation
+    mm = cutout_maps(obs, macro)
     s = q.start
-    d = macro.derived
-    n_pix = sum(c.ny * c.nx for c in q.observation.cutouts)
-    lines = [
-        f"== {lens}  (wall {wall:.0f} s on this machine, compile included)",
-        f"macromodel: theta_E {float(macro.params['theta_E']):.4f} (start {s['theta_E']:.4f}), "
-        f"gamma {float(macro.params['t']) + 1:.3f} (start {s['gamma']:.3f}), gamma_ext "
-        f"{d['gamma_ext']:.3f} (start {np.hypot(s['gamma1'], s['gamma2']):.3f}); "
-        f"converged {macro.converged}; 2 loss / n_pix = {2 * macro.loss / n_pix:.2f} "
-        "(imaging chi2_red plus the position and prior terms)",
-        f"{'':4} {'MIRI':>14} {'epl_shear':>9} {'dF':>6}"
-        + (f" {'CAB':>14} {'dF':>6}" if cab else ""),
-    ]
-    for k, name in enumerate(PAIR_LABELS):
-        fm = float(macro.log_flux_ratios[k])
-        dfm = (fm - f_obs[k]) / s_obs[k]
-        row = f"{name:4} {f_obs[k]:7.3f}+-{s_obs[k]:.3f} {fm:9.3f} {dfm:6.1f}"
-        if cab is not None:
-            fc = float(np.nanmedian(cab.log_flux_ratios[:, k]))
-            sc = float(cab.sigma[k]) if cab.sigma is not None else float(
-                np.nanstd(cab.log_flux_ratios[:, k]))
-            tot = np.hypot(s_obs[k], sc)
-            row += f" {fc:7.3f}+-{sc:.3f} {(fc - f_obs[k]) / tot:6.1f}"
-        lines.append(row)
-    return "\n".join(lines)
+    out = {
+        "lens": q.name, "init": args.init, "model": args.model,
+        "n_lens_light": int(macro.model.n_lens_light), "wall_s": times,
+        "F_miri": f_obs.tolist(), "sigma_miri": s_obs.tolist(),
+        "macro": {
+            "F": np.asarray(macro.log_flux_ratios).tolist(), "sigma": _sigma(macro),
+            "loss": macro.loss, "converged": macro.converged, "grad_norm": macro.grad_norm,
+            "chi2_red": mm["chi2"] / mm["n_pixels"], "n_pixels": mm["n_pixels"],
+            "theta_E": float(macro.params["theta_E"]), "gamma": float(macro.params["t"]) + 1.0,
+            **{k: float(v) for k, v in macro.derived.items()},
+            "laplace_error": (macro.search or {}).get("laplace_error"),
+        },
+        "published_start": {"theta_E": s["theta_E"], "gamma": s["gamma"],
+                            "gamma_ext": float(np.hypot(s["gamma1"], s["gamma2"]))},
+    }
+    if cab is not None:
+        ok = np.asarray(cab.converged)
+        r0 = int(np.flatnonzero(ok)[0]) if ok.any() else 0
+        cm = cutout_maps(obs, cab, {k: v[r0] for k, v in cab.params.items()})
+        out["cab"] = {
+            "F": np.asarray(cab.log_flux_ratios).tolist(), "sigma": _sigma(cab),
+            "n_realizations": int(ok.size), "n_converged": int(ok.sum()),
+            "n_certified": None if cab.certified is None else int(np.sum(cab.certified)),
+            "sigma_s": cab.sigma_s, "c": cab.c, "stat_kind": cab.stat_kind,
+            "chi2_red_on_data": cm["chi2"] / cm["n_pixels"], "realization_shown": r0,
+            "median_loss": float(np.median(cab.losses[np.arange(ok.size), cab.best])),
+        }
+    for name in ("macro", "cab"):
+        if name not in out or out[name]["sigma"] is None:
+            continue
+        f = np.asarray(out[name]["F"])
+        tot = np.sqrt(np.asarray(out[name]["sigma"]) ** 2 + s_obs**2)
+        d = (f - f_obs) / tot
+        out[name]["deltaF"] = d.tolist()
+        out[name]["flags"] = {f"{k:g}sigma": [PAIR_LABELS[i] for i in np.flatnonzero(
+            np.abs(d) > k)] for k in LEVELS}
+    return out
+
+
+def plot_cutouts(path: Path, obs, fits: list[tuple[str, object, dict | None]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = []
+    for label, result, params in fits:
+        m = cutout_maps(obs, result, params)
+        if not rows:
+            rows.append(("data", m["data"], "viridis"))
+        rows += [(f"{label} model", m["model"], "viridis"),
+                 (f"{label} (d - m) / sigma, chi2_red {m['chi2'] / m['n_pixels']:.2f}",
+                  m["residual"], "RdBu_r")]
+    fig, axes = plt.subplots(len(rows), 4, figsize=(11, 2.7 * len(rows)), squeeze=False)
+    for r, (title, img, cmap) in enumerate(rows):
+        for k in range(4):
+            ax = axes[r, k]
+            a = img[k]
+            kw = dict(vmin=-4, vmax=4) if cmap == "RdBu_r" else dict(
+                vmin=np.nanpercentile(rows[0][1][k], 1), vmax=np.nanpercentile(rows[0][1][k], 99.5))
+            ax.imshow(a, origin="lower", cmap=cmap, **kw)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if k == 0:
+                ax.set_ylabel(title, fontsize=8)
+            if r == 0:
+                ax.set_title(f"image {k} (pixel axes)", fontsize=9)
+    fig.suptitle(obs.name)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_ratios(path: Path, summaries: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(summaries), figsize=(4.2 * len(summaries), 3.6),
+                             squeeze=False)
+    x = np.arange(6)
+    for ax, s in zip(axes[0], summaries, strict=True):
+        ax.errorbar(x, s["F_miri"], s["sigma_miri"], fmt="ko", label="JWST MIRI", capsize=2)
+        for dx, name, fmt in ((0.15, "macro", "s"), (0.3, "cab", "D")):
+            if name in s:
+                sig = s[name]["sigma"] or [0.0] * 6
+                ax.errorbar(x + dx, s[name]["F"], sig, fmt=fmt, capsize=2,
+                            label=f"{'EPL+shear+multipoles' if name == 'macro' else 'CAB'}")
+        ax.set_xticks(x, PAIR_LABELS)
+        ax.set_title(s["lens"])
+        ax.set_ylabel("F_ij = ln(f_i / f_j)")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def table(summaries: list[dict]) -> str:
+    lines = ["| lens | pair | MIRI | macro | dF | CAB | dF |", "|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        for k, name in enumerate(PAIR_LABELS):
+            row = [s["lens"], name, f"{s['F_miri'][k]:.3f} ± {s['sigma_miri'][k]:.3f}"]
+            for fit in ("macro", "cab"):
+                if fit in s and s[fit]["sigma"] is not None:
+                    row += [f"{s[fit]['F'][k]:.3f} ± {s[fit]['sigma'][k]:.3f}",
+                            f"{s[fit]['deltaF'][k]:+.1f}"]
+                elif fit in s:
+                    row += [f"{s[fit]['F'][k]:.3f}", "-"]
+                else:
+                    row += ["-", "-"]
+            lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "| lens | wall macro / CAB (s) | macro chi2_red | converged, grad | theta_E "
+              "(start) | gamma (start) | gamma_ext (start) | CAB converged (certified) | "
+              "CAB chi2_red on the data |", "|---|---|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        m, p = s["macro"], s["published_start"]
+        c = s.get("cab", {})
+        lines.append(
+            f"| {s['lens']} | {s['wall_s']['macro_s']:.0f} / {s['wall_s']['cab_s']:.0f} | "
+            f"{m['chi2_red']:.2f} | {m['converged']}, {m['grad_norm']:.2g} | "
+            f"{m['theta_E']:.3f} ({p['theta_E']:.3f}) | {m['gamma']:.2f} ({p['gamma']:.2f}) | "
+            f"{m['gamma_ext']:.3f} ({p['gamma_ext']:.3f}) | "
+            + (f"{c['n_converged']}/{c['n_realizations']} ({c['n_certified']}) | "
+               f"{c['chi2_red_on_data']:.2f} |" if c else "- | - |"))
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("lenses", nargs="*", default=list(SHARED_LENSES))
     ap.add_argument("--root", type=Path, default=None)
-    ap.add_argument("--cab", type=int, default=0, help="CAB noise realisations (0: none)")
-    ap.add_argument("--fast", action="store_true", help="fewer starts (a smoke run)")
+    ap.add_argument("--out", type=Path, default=Path("examples/results/real_quads"))
+    ap.add_argument("--cab", type=int, default=30, help="CAB residual resamplings (0: none)")
+    ap.add_argument("--init", choices=("published", "generic"), default="published")
+    ap.add_argument("--model", choices=("epl_shear", "epl_shear_multipoles"),
+                    default="epl_shear_multipoles")
+    ap.add_argument("--lens-light", type=int, default=0,
+                    help="extra concentric lens-light Sérsics beyond the published one")
+    ap.add_argument("--max-steps", type=int, default=500)
+    ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     root = args.root or default_root()
-    opts = dict(n_starts=4, n_candidates=32, max_steps=300, polish=False) if args.fast else {}
+    unknown = [name for name in args.lenses if not (root / name).is_dir()]
+    if unknown:
+        raise SystemExit(f"no lens folder {unknown} under {root}")
+    enable_compilation_cache()
+    from jaxcab.fit.storage import save_result
+
     for lens in args.lenses:
-        t0 = time.time()
+        folder = args.out / lens
+        if (folder / "summary.json").exists() and not args.force:
+            print(f"== {lens}: done (summary.json exists; --force refits)", flush=True)
+            continue
+        folder.mkdir(parents=True, exist_ok=True)
+        print(f"== {lens}", flush=True)
         q = load_real_quad(root / lens)
-        macro = jaxcab.fit_macromodel(q.observation, "epl_shear", **opts)
-        cab = (jaxcab.fit_cab(q.observation, init=macro, n_realizations=args.cab)
-               if args.cab else None)
-        print(report(lens, q, macro, cab, time.time() - t0), flush=True)
+        times, macro, cab = fit_lens(q, args)
+        save_result(folder / "macro.npz", macro, info={"lens": lens})
+        if cab is not None:
+            save_result(folder / "cab.npz", cab, info={"lens": lens})
+        summary = summarise(q, macro, cab, times, args)
+        fits = [("macro", macro, None)]
+        if cab is not None:
+            r0 = summary["cab"]["realization_shown"]
+            fits.append((f"CAB (realisation {r0})", cab,
+                         {k: v[r0] for k, v in cab.params.items()}))
+        plot_cutouts(folder / "cutouts.png", q.observation, fits)
+        (folder / "summary.json").write_text(json.dumps(summary, indent=1))
+        print(table([summary]), flush=True)
+    summaries = [json.loads((args.out / lens / "summary.json").read_text())
+                 for lens in SHARED_LENSES if (args.out / lens / "summary.json").exists()]
+    if summaries:
+        (args.out / "table.md").write_text(table(summaries))
+        plot_ratios(args.out / "ratios.png", summaries)
 
 
 if __name__ == "__main__":

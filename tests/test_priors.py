@@ -39,23 +39,33 @@ def _loss(mock, setup, params):
 
 
 def test_gaussian_prior_adds_its_exact_term_to_the_loss_and_residuals(mock):
-    params = _params(mock, multipoles=True)
-    base = MacroModel(multipoles=True, n_max=2)
-    priors = (GaussianPrior("gamma", 2.1, 0.1), GaussianPrior("q", 0.6, 0.2, 0.45, 0.999),
-              GaussianPrior("a4", 0.0, 0.01))
+    params = _params(mock)
+    base = MacroModel(n_max=2)
+    priors = (GaussianPrior("gamma", 2.1, 0.1), GaussianPrior("q", 0.6, 0.2, 0.45, 0.999))
     with_p = dataclasses.replace(base, priors=priors)
     l0, *_ = _loss(mock, base, params)
     l1, obj, u, data = _loss(mock, with_p, params)
     q = mock.truth.lens_params.macro.q
     gamma = float(params["t"]) + 1.0
-    a4 = float(jnp.hypot(*params["multipole_4"]))
-    expect = 0.5 * (((gamma - 2.1) / 0.1) ** 2 + ((q - 0.6) / 0.2) ** 2 + (a4 / 0.01) ** 2)
+    expect = 0.5 * (((gamma - 2.1) / 0.1) ** 2 + ((q - 0.6) / 0.2) ** 2)
     assert 0.45 < q < 0.999  # inside the bounds: no wall
     assert l1 - l0 == pytest.approx(expect, rel=1e-9, abs=1e-9)
     # the least-squares form carries the same terms: loss = 0.5 |r|^2
     r = obj.residuals(u, data)
-    l_pos = 0.5 * float(jnp.sum(r**2))
-    assert l_pos == pytest.approx(l1, rel=1e-9)
+    assert 0.5 * float(jnp.sum(r**2)) == pytest.approx(l1, rel=1e-9)
+
+
+def test_multipole_priors_read_the_amplitudes(mock):
+    params = _params(mock, multipoles=True)
+    params["multipole_4"] = jnp.array([0.006, -0.008])  # a4 = 0.01
+    setup = MacroModel(multipoles=True, priors=(GaussianPrior("a4", 0.0, 0.01),
+                                                GaussianPrior("a1", 0.002, 0.01)))
+    r = np.asarray(setup.prior_residuals(params))
+    a1 = float(jnp.hypot(*params["multipole_1"]))
+    np.testing.assert_allclose(r, [1.0, 0.0, (a1 - 0.002) / 0.01, 0.0], atol=1e-12)
+    # finite gradient at a vanishing amplitude
+    g = jax.grad(lambda c: jnp.sum(setup.prior_residuals({**params, "multipole_4": c}) ** 2))
+    assert np.all(np.isfinite(np.asarray(g(jnp.zeros(2)))))
 
 
 def test_truncation_wall_is_zero_inside_and_quadratic_outside():
@@ -125,10 +135,32 @@ def test_satellite_sis_adds_to_the_lens_and_its_light_to_the_linear_solve(mock):
     assert l_pr - l_sat == pytest.approx(expect, rel=1e-9)
 
 
-def test_fit_macromodel_with_a_satellite_and_priors_reports_them(mock):
+def test_cab_from_a_satellite_fit_inherits_the_satellite_light(mock):
+    from jaxcab.fit._init import cab_init
+    from jaxcab.fit.results import FitResult
+
+    setup = MacroModel(n_max=2, satellite=True, satellite_light=True)
+    params = {k: np.asarray(v) for k, v in {**_params(mock), **SAT}.items()}
+    mu = np.asarray(setup.magnifications(params))
+    fit = FitResult(model=setup, params=params, derived={}, magnifications=mu,
+                    log_flux_ratios=np.zeros(6), loss=0.0, converged=True,
+                    start_losses=np.zeros(1), start_converged=np.ones(1, bool),
+                    start_steps=np.zeros(1), loss_start=0.0, compile_s=0.0, run_s=0.0)
+    model, p = cab_init(mock, fit)
+    assert model.satellite_light and model.n_lens_light == 0
+    np.testing.assert_allclose(p["satellite_center"], SAT["satellite_center"])
+    assert "satellite_theta_E" not in p  # the CAB absorbs the satellite's mass
+    model.space.validate(p)
+    _, light, _ = model.build({k: jnp.asarray(v) for k, v in p.items()})
+    assert light.lens_light.n_linear == 1
+
+
+@pytest.mark.slow
+def test_fit_macromodel_with_a_satellite_and_priors_reports_them(mock, tmp_path):
     """A short fit (not converged on purpose: 5 steps) carries the satellite through the
     search and the result; the CAB started from it inherits the satellite's light."""
     from jaxcab.fit._init import cab_init
+    from jaxcab.fit.storage import load_result, save_result
 
     sat = {"theta_E": 0.05, "center_x": 0.4, "center_y": -1.3, "R_sersic": 0.1,
            "n_sersic": 2.0}
@@ -139,6 +171,9 @@ def test_fit_macromodel_with_a_satellite_and_priors_reports_them(mock):
     assert {"satellite_theta_E", "satellite_x", "satellite_y"} <= set(fit.derived)
     assert fit.model.priors[0] == GaussianPrior("gamma", 2.0, 0.1)
     assert np.isfinite(fit.loss)
+    save_result(tmp_path / "fit.npz", fit)
+    back, _, _ = load_result(tmp_path / "fit.npz")
+    assert back.model == fit.model  # satellite, its light and the priors round-trip
     model, params = cab_init(mock, fit)
     assert model.satellite_light
     np.testing.assert_allclose(params["satellite_center"], fit.params["satellite_center"])

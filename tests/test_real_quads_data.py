@@ -4,6 +4,7 @@ The folder is ``$JAXCAB_REAL_QUADS``, or ``shared/data/real_quads`` beside the c
 ``../shared``) or one level higher (a git worktree under ``wt/``).
 """
 
+import dataclasses
 
 import numpy as np
 import pytest
@@ -82,3 +83,41 @@ def test_psf_variance_on_real_data():
                                    rtol=1e-12)
     e = np.asarray(psf_variance(problem, data.data, ps))
     assert np.all(e.reshape(4, -1).max(axis=1) > float(obs.noise.sigma_bkg) ** 2)
+
+
+@pytest.mark.parametrize("lens", SHARED_LENSES)
+def test_published_model_as_a_fit_set_up(lens):
+    """The published start values, lens light, satellite and launch-script priors become a
+    valid fit_macromodel set-up (names, shapes, domains), and the start's lens is the
+    published one."""
+    from jaxcab.fit.priors import GaussianPrior
+    from jaxcab.fit.setups import MacroModel, lens_light_params
+
+    q = load_real_quad(ROOT / lens)
+    sat = q.satellite()
+    assert (sat is not None) == (lens == "PSJ1606-2333")
+    priors = q.priors()
+    assert GaussianPrior("gamma", 2.1, 0.1) in priors
+    qp = next(p for p in priors if p.quantity == "q")
+    spec = q.meta["samana_launch_script"]["kwargs_sample_macro_fixed"]["q"]
+    assert (qp.mean, qp.sigma, qp.lower, qp.upper) == tuple(spec[1:])
+    assert {p.quantity for p in q.priors(multipoles=False)}.isdisjoint({"a1", "a3", "a4"})
+    comps = q.lens_light_components()
+    assert len(comps) == 1  # the published main-deflector light; the satellite's is apart
+    params = {**q.start_params(), **lens_light_params(comps)}
+    setup = MacroModel(multipoles=True, n_lens_light=1, priors=priors,
+                       satellite=sat is not None, satellite_light=sat is not None)
+    if sat is not None:
+        from jaxcab.fit.macro import satellite_params
+
+        params.update(satellite_params(sat)[0])
+        np.testing.assert_allclose(params["satellite_center"], [-0.2786378, -1.2375726],
+                                   atol=1e-6)
+    setup.space.validate(params)
+    # without the multipoles' small start amplitude the start lens is the published one
+    plain = dataclasses.replace(setup, multipoles=False, priors=q.priors(multipoles=False))
+    params = {k: v for k, v in params.items() if not k.startswith("multipole_")}
+    plain.space.validate(params)
+    mu = np.asarray(magnification(plain.lens(params), params["ps_x"], params["ps_y"]))
+    np.testing.assert_allclose(mu, q.meta["checks"]["macromodel_mu"], atol=2e-3)
+    assert float(params["t"]) + 1.0 == pytest.approx(q.start["gamma"], abs=1e-12)

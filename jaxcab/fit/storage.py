@@ -24,6 +24,7 @@ import numpy as np
 from jaxcab._atomic import atomic_path
 from jaxcab._npz import read_npz_json
 from jaxcab.fit.global_search import PointSourceCandidates, SearchInfo
+from jaxcab.fit.priors import GaussianPrior
 from jaxcab.fit.results import CABResult, FitResult
 from jaxcab.fit.sample import Posterior
 from jaxcab.fit.setups import CABModel, MacroModel
@@ -33,7 +34,8 @@ FORMAT_VERSION = 1
 
 #: the closed registry of the classes a fit file may hold: stored name -> class
 TYPES: dict[str, type] = {c.__name__: c for c in (
-    FitResult, CABResult, MacroModel, CABModel, Posterior, SearchInfo, PointSourceCandidates)}
+    FitResult, CABResult, MacroModel, CABModel, Posterior, SearchInfo, PointSourceCandidates,
+    GaussianPrior)}
 #: the names files written before the registry use (module:qualname of the time)
 _LEGACY = {
     "jaxcab.fit.results:FitResult": "FitResult",

@@ -28,18 +28,28 @@ from typing import Any
 
 import numpy as np
 
+from jaxcab.fit.priors import GaussianPrior
+from jaxcab.fit.setups import macro_params, source_params
 from jaxcab.io.lenstronomy import (
+    ellipticity_to_phi_q,
     lens_from_lenstronomy,
     light_from_lenstronomy,
     observation_from_kwargs,
 )
+from jaxcab.lensing import ray_shoot
 from jaxcab.light.base import LightProfile
 from jaxcab.mass.base import LensProfile
+from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
 from jaxcab.observation import Observation
 
 #: which PSF variance map to use: samana's (masked beyond r > k/3 pixels, what the published
 #: fits used), the full map, or none
 VARIANCE_MAPS = ("samana", "full", "none")
+
+#: samana's joint multipole prior (``OPTICAL_MULTIPOLE_PRIOR``: a3/a ~ N(0, 0.005),
+#: a4/a ~ N(0, 0.01)); its ``_M1`` variant adds m = 1, whose width is not in the source read
+#: here: N(0, 0.01) assumed, as a4's
+MULTIPOLE_PRIORS = (("a1", 0.0, 0.01), ("a3", 0.0, 0.005), ("a4", 0.0, 0.01))
 
 # F_ij = ln r_j ... as rows acting on (ln r1, ln r2, ln r3), F_ij = ln(f_i/f_j)
 _PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
@@ -95,6 +105,90 @@ class RealQuad:
             kws.append({"theta_E": float(s["satellite_SIS_theta_E"]),
                         "center_x": float(s["satellite_x"]), "center_y": float(s["satellite_y"])})
         return lens_from_lenstronomy(names, kws)
+
+    def _satellite_light_index(self) -> int | None:
+        for sat in self.meta.get("satellites", []):
+            for light_index, _lens_index, _keys in sat.get("tied_lens_light", []):
+                return int(light_index)
+        return None
+
+    def lens_light_components(self) -> list[dict]:
+        """The main deflector's published lens-light start values (not the satellite's) as
+        ``fit_macromodel(lens_light=...)`` components (``R_sersic``, ``n_sersic``, ``q``,
+        ``phi``, ``center_x``, ``center_y``)."""
+        ll = self.meta["lens_light"]
+        skip = self._satellite_light_index()
+        out = []
+        for k, kw in enumerate(ll["kwargs_init"]):
+            if k == skip:
+                continue
+            phi, q = ellipticity_to_phi_q(kw.get("e1", 0.0), kw.get("e2", 0.0))
+            out.append(dict(R_sersic=float(kw["R_sersic"]), n_sersic=float(kw["n_sersic"]),
+                            q=q, phi=phi, center_x=float(kw["center_x"]),
+                            center_y=float(kw["center_y"])))
+        return out
+
+    def satellite(self) -> dict | None:
+        """The satellite's start (``fit_macromodel(satellite=...)``: its SIS theta_E and
+        centre, and its tied light's R_sersic, n_sersic), or None without one."""
+        s = self.start
+        if "satellite_SIS_theta_E" not in s:
+            return None
+        out = {"theta_E": float(s["satellite_SIS_theta_E"]),
+               "center_x": float(s["satellite_x"]), "center_y": float(s["satellite_y"])}
+        k = self._satellite_light_index()
+        if k is not None:
+            kw = self.meta["lens_light"]["kwargs_init"][k]
+            out.update(R_sersic=float(kw["R_sersic"]), n_sersic=float(kw["n_sersic"]))
+        return out
+
+    def priors(self, *, multipoles: bool = True) -> tuple[GaussianPrior, ...]:
+        """The published run's macromodel priors (its launch script's
+        ``kwargs_sample_macro_fixed``: ``GAUSSIAN`` on gamma and the satellite,
+        ``TRUNC-HALF-GAUSS`` on q read as a Gaussian truncated to its bounds, the joint
+        multipole prior :data:`MULTIPOLE_PRIORS` with ``multipoles``). samana draws them and
+        holds them fixed per realisation; here they are priors of one fit."""
+        spec = self.meta["samana_launch_script"]["kwargs_sample_macro_fixed"]
+        names = {"gamma": "gamma", "q": "q", "satellite_1_theta_E": "satellite_theta_E",
+                 "satellite_1_x": "satellite_x", "satellite_1_y": "satellite_y"}
+        out = []
+        for key, value in spec.items():
+            if key.startswith("OPTICAL_MULTIPOLE_PRIOR"):
+                if multipoles:
+                    out.extend(GaussianPrior(*p) for p in MULTIPOLE_PRIORS)
+                continue
+            if key not in names:
+                raise ValueError(f"{self.name}: prior {key!r} of the launch script is not "
+                                 f"supported")
+            kind, *args = value
+            if kind == "GAUSSIAN":
+                out.append(GaussianPrior(names[key], float(args[0]), float(args[1])))
+            elif kind == "TRUNC-HALF-GAUSS":
+                out.append(GaussianPrior(names[key], *(float(a) for a in args[:4])))
+            else:
+                raise ValueError(f"{self.name}: prior kind {kind!r} of {key!r} is not supported")
+        return tuple(out)
+
+    def start_params(self, *, multipoles: bool = True, R_sersic: float = 0.2) -> dict:
+        """The ``fit_macromodel(init=...)`` dict of the published start macromodel (EPL +
+        shear; multipoles at the set-up's small start amplitude), the measured image
+        positions, and a generic source (Sérsic ``R_sersic`` arcsec, n = 1, q = 0.9, shapelet
+        beta = R / 2) at the start lens's mean source position of the images (the published
+        source start values are not used: J1251's is a copy of its lens light). Add the lens
+        light and satellite with ``lens_light=`` / ``satellite=``."""
+        lens = self.start_lens(satellite=True)
+        parts = list(getattr(lens, "components", (lens,)))
+        epl = next(p for p in parts if type(p).__name__ == "EPL")
+        shear = next(p for p in parts if type(p).__name__ == "Shear")
+        x = np.asarray(self.observation.x_images, dtype=float)
+        y = np.asarray(self.observation.y_images, dtype=float)
+        bx, by = ray_shoot(lens, x, y)
+        lp = MockLensParams(EPLShearParams(
+            float(epl.theta_E), float(epl.t), float(epl.q), float(epl.phi),
+            float(shear.gamma), float(shear.phi), float(epl.center_x), float(epl.center_y)))
+        src = source_params(R_sersic, 1.0, 0.9, 0.0, float(np.mean(bx)), float(np.mean(by)),
+                            0.5 * R_sersic)
+        return macro_params(lp, src, x, y, multipoles=multipoles)
 
     def start_lens_light(self) -> LightProfile:
         """The published lens-light start values (``SERSIC_ELLIPSE``; a circular ``SERSIC``
