@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# GPU check: the CAB likelihood benchmark, the peers' benchmark and the vmapped 30-realisation
-# CAB fit (batch_size=0: all realisations in one vmapped BFGS loop), with timings printed.
+# GPU check: the CAB likelihood benchmark, the peers' benchmark, the vmapped 30-realisation
+# CAB fit (batch_size=0: all realisations in one vmapped BFGS loop) and the whole chain at the
+# quick size (bench_pipeline.py --quick, its JSON to $OUT when set), with timings printed.
 # Runs as is on a lent device machine (or on CPU, slowly):
 #     bash benchmarks/gpu_check.sh [--quick]
 # --quick: reduced sizes (likelihood --quick, peers 100 x 100 with 8 vmapped sets, a tiny CAB
@@ -20,3 +21,4 @@ else
   time "$PY" benchmarks/bench_peers.py
   time "$PY" benchmarks/bench_cab_fit.py --n-real 30 --batch-size 0 --no-lenstronomy
 fi
+time "$PY" benchmarks/bench_pipeline.py --quick ${OUT:+--json "$OUT/bench_pipeline_quick.json"}
