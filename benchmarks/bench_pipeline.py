@@ -131,6 +131,12 @@ class CompileLog(logging.Handler):
             by_name.setdefault(name, []).append(sec)
         out["by_name"] = sorted(([n, len(v), round(sum(v), 3)] for n, v in by_name.items()),
                                 key=lambda r: -r[2])[:12]
+        traced: dict[str, list[float]] = {}
+        for kind, name, sec in events:
+            if kind == "trace":
+                traced.setdefault(name, []).append(sec)
+        out["trace_by_name"] = sorted(([n, len(v), round(sum(v), 3)]
+                                       for n, v in traced.items()), key=lambda r: -r[2])[:12]
         return out
 
 
