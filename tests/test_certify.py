@@ -92,6 +92,10 @@ def test_sis_variant_has_no_dtan_and_equals_sie_at_dtan_zero(mock):
     np.testing.assert_allclose(np.asarray(a_sis), np.asarray(a_sie), atol=1e-13)
     r = fit_cab(mock, images=mock.data[None], max_steps=200, cab="sis")
     assert r.model.deflector == "sis" and "dtan_lambda_tan" not in r.params
+    # a (CABModel, params) start keeps its deflector unless cab= says otherwise
+    kept = fit_cab(mock, images=mock.data[None], init=(sis, p_sis), max_steps=200)
+    assert kept.model.deflector == "sis"
+    np.testing.assert_allclose(kept.per_realization, r.per_realization, atol=1e-10)
     with pytest.raises(ValueError, match="cab must be one of"):
         fit_cab(mock, images=mock.data[None], cab="nfw")
 

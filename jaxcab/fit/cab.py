@@ -53,7 +53,7 @@ def fit_cab(
     lens_light="auto",
     exclude=None,
     n_max: int | None = None,
-    cab: str = "sie",
+    cab: str | None = None,
     certify: bool = False,
     **minimise_options: Any,
 ) -> CABResult:
@@ -82,9 +82,10 @@ def fit_cab(
     macromodel fit's, else the paper's 5; a higher order is one of the variants of
     :func:`~jaxcab.fit.checks.robustness.cab_robustness_check`). ``cab``: the CAB deflector,
     ``"sie"`` (SIE + MST, paper Eq. CAB_SIE+MST) or ``"sis"`` (SIS + MST: dtan_lambda_tan =
-    0). ``certify``: certify each realisation's best fit (:func:`~jaxcab.fit.certify.certify`:
-    gradient and Hessian, 2 n gradient calls each); ``converged`` then also needs a
-    positive-definite Hessian. Other keywords go to
+    0); None (default): the init's (a ``(CABModel, params)`` start keeps its own, any other
+    start is ``"sie"``). ``certify``: certify each realisation's best fit
+    (:func:`~jaxcab.fit.certify.certify`: gradient and Hessian, 2 n gradient calls each);
+    ``converged`` then also needs a positive-definite Hessian. Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise` (``solver=``, or the fields of
     :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``). ``TypeError``
     unless ``mock_or_data`` is a Mock or an Observation; ``ValueError`` for blank or
@@ -94,7 +95,7 @@ def fit_cab(
     if sample not in (False, True, "laplace"):
         raise ValueError(f"sample must be False, True (NUTS) or 'laplace', got {sample!r}")
     check_source(mock_or_data)
-    if cab not in CAB_DEFLECTORS:
+    if cab is not None and cab not in CAB_DEFLECTORS:
         raise ValueError(f"cab must be one of {CAB_DEFLECTORS}, got {cab!r}")
     if images is None:
         if n_realizations < 1:
@@ -122,7 +123,7 @@ def fit_cab(
     setup, params0 = cab_init(mock, init, lens_light)
     if n_max is not None:
         setup = dataclasses.replace(setup, n_max=n_max)
-    if cab != setup.deflector:
+    if cab is not None and cab != setup.deflector:
         setup, params0 = setup.with_deflector(cab, params0)
     opt = minimise(setup, problem, data, params0, n_starts=n_starts,
                    key=jax.random.PRNGKey(seed),
