@@ -15,7 +15,7 @@ from jaxcab.lensing import cab_from_lens
 from jaxcab.mass.base import StackedLens, stack
 from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
 from jaxcab.mass.shear import Shear
-from jaxcab.mass.sie import SIE
+from jaxcab.mass.sie import SIE, sie_deflection_rotated
 
 LT_SIS = LensModel(["CURVED_ARC_SIS_MST"])
 LT_SIE = LensModel(["CURVED_ARC_TAN_DIFF"])
@@ -202,6 +202,111 @@ def test_finite_at_centre_of_curvature(rng):
     for fun in (_scalar_sie, _scalar_sis):
         assert np.isfinite(fun(d))
         assert all(np.isfinite(v) for v in jax.tree.leaves(jax.grad(fun)(d)))
+
+
+
+
+def _model(d):
+    return CurvedArcSIE(**{k: d[k] for k in NAMES}, alpha0_x=d["alpha0_x"], alpha0_y=d["alpha0_y"])
+
+
+def _reference_deflection(d):
+    """CurvedArcSIE's deflection by the module docstring's formula, differentiated by autodiff
+    through ``sie_deflection_rotated`` (the SIE's own JVP), not by the model's closed form."""
+    m = _model(d)
+    eps = m.epsilon
+    b = (1.0 - m.lambda_rad / m.lambda_tan) / jnp.abs(m.s_tan) / jnp.sqrt(1.0 + eps)
+    c, s = jnp.cos(m.phi_tan + jnp.pi / 4), jnp.sin(m.phi_tan + jnp.pi / 4)
+    ox, oy = jnp.sin(m.phi_tan) / m.s_tan, -jnp.cos(m.phi_tan) / m.s_tan  # theta0 - theta_c
+
+    def sie(u, v):
+        a1, a2 = sie_deflection_rotated(c * u + s * v, -s * u + c * v, b, (1 - eps) / (1 + eps))
+        return c * a1 - s * a2, s * a1 + c * a2
+
+    (ax, ay), (a0x, a0y) = sie(d["x"] - (m.x0 - ox), d["y"] - (m.y0 - oy)), sie(ox, oy)
+    inv = 1.0 / m.lambda_rad
+    return (
+        inv * (ax - a0x) + (1 - inv) * (d["x"] - m.x0) + m.alpha0_x,
+        inv * (ay - a0y) + (1 - inv) * (d["y"] - m.y0) + m.alpha0_y,
+    )
+
+
+def _derivatives(deflection):
+    """jitted (value, grad in everything, a JVP, Hessian in the fields, lensing Hessian) of
+    d -> sum(w . deflection(d)); the Hessians are forward-over-reverse / forward mode."""
+
+    def f(d, w):
+        ax, ay = deflection(d)
+        return jnp.sum(w[0] * ax + w[1] * ay)
+
+    def run(d, w, t):
+        fields = {k: v for k, v in d.items() if k not in ("x", "y")}
+        hess = jax.hessian(lambda g: f(d | g, w))(fields)
+        alpha = jax.jacfwd(lambda v: jnp.stack(deflection(d | dict(x=v[0], y=v[1]))))
+        lens_h = jax.vmap(alpha)(jnp.stack([d["x"], d["y"]], axis=-1))  # [n, i, j]: da_i/dx_j
+        jvp = jax.jvp(lambda e: f(e, w), (d,), (t,))[1]
+        return deflection(d), jax.grad(f)(d, w), jvp, hess, lens_h
+
+    return jax.jit(run)
+
+
+MODEL_DERIVATIVES = _derivatives(lambda d: _model(d).deflection(d["x"], d["y"]))
+REFERENCE_DERIVATIVES = _derivatives(_reference_deflection)
+
+# s = 1 - q² of the SIE on both sides of its series switches (sie._S_SERIES = 1e-3 for the
+# deflection, sie._S_SERIES_DS = 0.05 for its q-derivative), generic values, and the limits
+REGIMES = [1e-3 * (1 + f) for f in (-1e-3, 1e-3)] + [0.05 * (1 + f) for f in (-2e-3, 2e-3)]
+REGIMES = REGIMES + [-v for v in REGIMES] + [0.7, -0.9, 0.0, "clipped", "lambda_tan=lambda_rad"]
+
+
+def _regime(rng, which, saddle):
+    p = _draw(rng, rng.choice([-1.0, 1.0]), saddle)
+    p.update(alpha0_x=0.1, alpha0_y=-0.2)
+    if which == "lambda_tan=lambda_rad":  # no SIE (theta_E = 0, eps = 0)
+        p["lambda_tan"] = p["lambda_rad"]
+    den = p["s_tan"] * p["lambda_tan"] * (1.0 - p["lambda_tan"] / p["lambda_rad"])
+    if which == "clipped":
+        p["dtan_lambda_tan"] = 2.0 * den  # eps = 2, clipped to 0.99999
+    elif not isinstance(which, str):
+        p["dtan_lambda_tan"] = which / (2.0 - which) * den  # the eps of s = 2 eps / (1 + eps)
+    x, y = _points(rng, p, n=40, r=1.5)
+    # with the centre of curvature, where the SIE deflection is set to 0
+    cx, cy = CurvedArcSIE(**p).sie_parameters()[3:]
+    return _as_jnp(p) | dict(x=jnp.append(x, cx), y=jnp.append(y, cy))
+
+
+@pytest.mark.parametrize("saddle", [False, True])
+@pytest.mark.parametrize("which", REGIMES)
+def test_closed_form_derivatives_equal_autodiff(rng, which, saddle):
+    d = _regime(rng, which, saddle)
+    if not isinstance(which, str):
+        eps = _model(d).epsilon
+        np.testing.assert_allclose(2 * eps / (1 + eps), which, rtol=1e-9, atol=1e-15)
+    w = jnp.asarray(rng.normal(size=(2, d["x"].size)))
+    t = {k: jnp.asarray(rng.normal(size=np.shape(v))) for k, v in d.items()}
+    new, ref = MODEL_DERIVATIVES(d, w, t), REFERENCE_DERIVATIVES(d, w, t)
+    (a_new, g_new, j_new, h_new, l_new), (a_ref, g_ref, j_ref, h_ref, l_ref) = new, ref
+    np.testing.assert_allclose(a_new, a_ref, rtol=1e-13, atol=1e-13)
+    for k in d:
+        np.testing.assert_allclose(g_new[k], g_ref[k], rtol=1e-10, atol=1e-11, err_msg=k)
+    np.testing.assert_allclose(j_new, j_ref, rtol=1e-10)
+    for k, j in ((k, j) for k in h_ref for j in h_ref):
+        np.testing.assert_allclose(h_new[k][j], h_ref[k][j], rtol=1e-8, atol=1e-9, err_msg=(k, j))
+    np.testing.assert_allclose(l_new, l_ref, rtol=1e-10, atol=1e-10)
+    # lensing.hessian is the same forward mode
+    h = HESS(_model(d), d["x"], d["y"])
+    np.testing.assert_allclose(np.array(h), l_ref.reshape(-1, 4).T, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("which", [v for v in REGIMES if v != "lambda_tan=lambda_rad"])
+def test_gradients_vs_finite_differences_at_switches(rng, which):
+    """Also where the central difference straddles a switch of the SIE's series."""
+    d = _regime(rng, which, saddle=False)
+    d = d | dict(x=d["x"][0], y=d["y"][0])
+    if which == "clipped":  # q ~ 0.002: the SIE loses ~5 digits to round-off, a longer step
+        _fd_check(_scalar_sie, d, list(d), h=1e-4, rtol=1e-5)
+    else:
+        _fd_check(_scalar_sie, d, list(d))
 
 
 def _canonical(c):

@@ -31,19 +31,149 @@ saddle images, both < 0 for maxima, as lenstronomy's stretches; s_tan of either 
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab._checks import as_float, check_range, is_concrete, not_centre
 from jaxcab.mass.base import LensProfile, _broadcast
-from jaxcab.mass.sie import _rotate, _unrotate, sie_deflection_rotated
+from jaxcab.mass.sie import _S_SERIES, _S_SERIES_DS, _rotate, _unrotate, sie_deflection_rotated
 
 Coord = Float[ArrayLike, "*shape"]
 Field = Float[Array, "*shape"]
 
 # lenstronomy bounds the SIE ellipticity epsilon = (1 - q²)/(1 + q²) at 0.99999
 _EPS_MAX = 0.99999
+
+
+def _sie_values(x1, x2, q2):
+    """(h1, h2, psi, ok, z1, z2) of the SIE in its frame, deflection = b (h1, h2).
+
+    The branches and expressions of ``sie._sie_rotated`` (the same values, to the bit), with
+    one arctan and one arctanh per point instead of two of each: q² is one number for all
+    points, and its side of 1 only swaps which component takes which.
+    """
+    psi2 = q2 * x1**2 + x2**2
+    ok = not_centre(psi2)
+    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
+    z1 = jnp.where(ok, x1 / psi, 0.0)
+    z2 = jnp.where(ok, x2 / psi, 0.0)
+    s = 1.0 - q2
+    pos = s > _S_SERIES
+    neg = s < -_S_SERIES
+    rs = jnp.sqrt(jnp.where(pos, s, jnp.where(neg, -s, 1.0)))
+    f_atan = jnp.arctan(rs * jnp.where(neg, z2, z1)) / rs
+    # argument 0 on the series branch, where rs z = 1 would make it infinite
+    f_atanh = jnp.arctanh(rs * jnp.where(pos, z2, jnp.where(neg, z1, 0.0))) / rs
+    s_small = jnp.where(pos | neg, 0.0, s)
+    h1 = jnp.where(pos, f_atan, jnp.where(neg, f_atanh, _atan_series(-s_small * z1**2, z1)))
+    h2 = jnp.where(pos, f_atanh, jnp.where(neg, f_atan, _atan_series(s_small * z2**2, z2)))
+    return h1, h2, psi, ok, z1, z2
+
+
+def _atan_series(u, z):
+    """The series branch of ``sie._h``: z (1 + u/3 + u²/5 + ...) with u = -s z²."""
+    return z * (1.0 + u * (1 / 3 + u * (1 / 5 + u * (1 / 7 + u * (1 / 9 + u * (1 / 11))))))
+
+
+def _dh_ds(s, z, h):
+    """``sie._dh_ds(s, z)`` given h = ``sie._h(s, z)`` (not recomputed)."""
+    far = jnp.abs(s) > _S_SERIES_DS
+    s_far = jnp.where(far, s, 1.0)
+    closed = (z / (1.0 + s_far * z**2) - h) / (2.0 * s_far)
+    u = -jnp.where(far, 0.0, s) * z**2
+    coef = [(j + 1) / (2 * j + 3) for j in range(14)]
+    poly = coef[-1]
+    for c in coef[-2::-1]:
+        poly = c + u * poly
+    return jnp.where(far, closed, -(z**3) * poly)
+
+
+def _is_zero(t) -> bool:
+    return isinstance(t, SymbolicZero)
+
+
+def _cab_sie_parts(x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y):
+    # the operations of _assemble around CurvedArcSIE._alpha_sie, in the same order
+    x1, x2 = _rotate(x - cx, y - cy, phi)
+    h1, h2, psi, ok, z1, z2 = _sie_values(x1, x2, q2)
+    ax, ay = _unrotate(b * h1, b * h2, phi)
+    out = (
+        inv * (ax - a0x) + (1.0 - inv) * (x - x0) + alpha0_x,
+        inv * (ay - a0y) + (1.0 - inv) * (y - y0) + alpha0_y,
+    )
+    return out, (x1, x2, h1, h2, psi, ok, z1, z2, ax, ay)
+
+
+@jax.custom_jvp
+def _cab_sie(x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y):
+    """CurvedArcSIE deflection from its derived scalars: the SIE (b, q², major axis at phi,
+    centre (cx, cy)), a0 = its deflection at theta0 = (x0, y0), inv = 1/lambda_rad, alpha0."""
+    return _cab_sie_parts(x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y)[0]
+
+
+def _cab_sie_jvp(primals, tangents):
+    """Closed-form tangent, only the terms of the tangents that are not symbolic zeros.
+
+    Each scalar tangent meets the points once, so the reverse pass makes one reduction over
+    the points per scalar input (not one per scalar of the autodiff graph) and stores few
+    per-point arrays; the lensing Hessian (tangents dx, dy only) computes no arctan. With
+    J the SIE Jacobian in its frame, isothermality gives J (x2, -x1) = b/psi (x2, -x1).
+    """
+    x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y = primals
+    dx, dy, dcx, dcy, dphi, db, dq2, dinv, dx0, dy0, da0x, da0y, dal_x, dal_y = (
+        None if _is_zero(t) else t for t in tangents
+    )
+    out, (x1, x2, h1, h2, psi, ok, z1, z2, ax, ay) = _cab_sie_parts(*primals)
+
+    def total(*terms):
+        """Sum of the terms that are not None (0.0 if none)."""
+        kept = [t for t in terms if t is not None]
+        return sum(kept[1:], kept[0]) if kept else 0.0
+
+    def neg(t):
+        return None if t is None else -t
+
+    t1 = t2 = 0.0  # the SIE's tangent in its own frame
+    move = (dx, dy, dcx, dcy) != (None,) * 4
+    if move or dq2 is not None:
+        inv_r = jnp.where(ok, 1.0 / (psi * jnp.where(ok, x1**2 + x2**2, 1.0)), 0.0)
+    if move:
+        d1, d2 = _rotate(total(dx, neg(dcx)), total(dy, neg(dcy)), phi)
+        bj = b * inv_r
+        t1 = t1 + bj * x2 * (x2 * d1 - x1 * d2)
+        t2 = t2 + bj * x1 * (x1 * d2 - x2 * d1)
+    if dphi is not None:  # d/dphi of R(phi) S(R(-phi) v) = R(phi) [J (x2, -x1) + (-S2, S1)]
+        bp = jnp.where(ok, b / psi, 0.0)
+        t1 = t1 + (bp * x2 - b * h2) * dphi
+        t2 = t2 + (b * h1 - bp * x1) * dphi
+    if db is not None:
+        t1, t2 = t1 + h1 * db, t2 + h2 * db
+    if dq2 is not None:
+        s = 1.0 - q2
+        half = 0.5 * x1**2 * inv_r
+        t1 = t1 + b * (-_dh_ds(s, z1, h1) - x1 * half) * dq2
+        t2 = t2 + b * (_dh_ds(-s, z2, h2) - x2 * half / q2) * dq2
+    tx, ty = _unrotate(t1, t2, phi)
+    tx, ty = inv * tx, inv * ty
+    if dinv is not None:
+        tx = tx + dinv * (ax - a0x - (x - x0))
+        ty = ty + dinv * (ay - a0y - (y - y0))
+    if dx is not None:
+        tx = tx + (1.0 - inv) * dx
+    if dy is not None:
+        ty = ty + (1.0 - inv) * dy
+    # the tangents constant over the points, summed before they meet them
+    mst = 1.0 - inv
+    kx = total(None if dx0 is None else -mst * dx0, None if da0x is None else -inv * da0x, dal_x)
+    ky = total(None if dy0 is None else -mst * dy0, None if da0y is None else -inv * da0y, dal_y)
+    zero = jnp.zeros_like(out[0])
+    return out, (tx + kx + zero, ty + ky + zero)
+
+
+_cab_sie.defjvp(_cab_sie_jvp, symbolic_zeros=True)
 
 
 def _check_nonzero(owner: str, name: str, value) -> None:
@@ -193,16 +323,27 @@ class CurvedArcSIE(LensProfile):
         d0x, d0y = _frame(self)
         return theta_e, q, phi, self.x0 - d0x, self.y0 - d0y
 
-    def _alpha_sie(self, dx, dy):
+    def _sie(self):
+        """(phi, b, q²) of the SIE in the form of ``sie_deflection_rotated``."""
         eps = self.epsilon
-        phi = self.phi_tan + 0.25 * jnp.pi
         b = _theta_e_sis(self) / jnp.sqrt(1.0 + eps)  # = theta_E sqrt(q)
+        return self.phi_tan + 0.25 * jnp.pi, b, (1.0 - eps) / (1.0 + eps)
+
+    def _alpha_sie(self, dx, dy):
+        phi, b, q2 = self._sie()
         x1, x2 = _rotate(dx, dy, phi)
-        a1, a2 = sie_deflection_rotated(x1, x2, b, (1.0 - eps) / (1.0 + eps))
+        a1, a2 = sie_deflection_rotated(x1, x2, b, q2)
         return _unrotate(a1, a2, phi)
 
     def deflection(self, x: Coord, y: Coord) -> tuple[Field, Field]:
-        return _assemble(self, x, y, self._alpha_sie)
+        # = _assemble(self, x, y, self._alpha_sie), with a closed-form JVP
+        x, y = _broadcast(x, y)
+        d0x, d0y = _frame(self)
+        a0x, a0y = self._alpha_sie(d0x, d0y)
+        shift = (self.x0, self.y0, a0x, a0y, self.alpha0_x, self.alpha0_y)
+        return _cab_sie(
+            x, y, self.x0 - d0x, self.y0 - d0y, *self._sie(), 1.0 / self.lambda_rad, *shift
+        )
 
     def potential(self, x: Coord, y: Coord) -> Field:
         return _assemble_potential(self, x, y, self._alpha_sie)
