@@ -231,26 +231,40 @@ def _reference_deflection(d):
     )
 
 
-def _derivatives(deflection):
-    """jitted (value, grad in everything, a JVP, Hessian in the fields, lensing Hessian) of
-    d -> sum(w . deflection(d)); the Hessians are forward-over-reverse / forward mode."""
-
+def _functional(deflection):
     def f(d, w):
         ax, ay = deflection(d)
         return jnp.sum(w[0] * ax + w[1] * ay)
 
+    return f
+
+
+def _derivatives(deflection):
+    """jitted (value, grad in everything, a JVP, lensing Hessian) of d -> sum(w . deflection)."""
+    f = _functional(deflection)
+
     def run(d, w, t):
-        fields = {k: v for k, v in d.items() if k not in ("x", "y")}
-        hess = jax.hessian(lambda g: f(d | g, w))(fields)
         alpha = jax.jacfwd(lambda v: jnp.stack(deflection(d | dict(x=v[0], y=v[1]))))
         lens_h = jax.vmap(alpha)(jnp.stack([d["x"], d["y"]], axis=-1))  # [n, i, j]: da_i/dx_j
         jvp = jax.jvp(lambda e: f(e, w), (d,), (t,))[1]
-        return deflection(d), jax.grad(f)(d, w), jvp, hess, lens_h
+        return deflection(d), jax.grad(f)(d, w), jvp, lens_h
 
     return jax.jit(run)
 
 
-MODEL_DERIVATIVES = _derivatives(lambda d: _model(d).deflection(d["x"], d["y"]))
+def _field_hessian(deflection, d, w):
+    """Forward-over-reverse Hessian of sum(w . deflection) in the fields, eager (compiling it
+    takes far longer than running it on a few points)."""
+    f = _functional(deflection)
+    fields = {k: v for k, v in d.items() if k not in ("x", "y")}
+    return jax.hessian(lambda g: f(d | g, w))(fields)
+
+
+def _model_deflection(d):
+    return _model(d).deflection(d["x"], d["y"])
+
+
+MODEL_DERIVATIVES = _derivatives(_model_deflection)
 REFERENCE_DERIVATIVES = _derivatives(_reference_deflection)
 
 # s = 1 - q² of the SIE on both sides of its series switches (sie._S_SERIES = 1e-3 for the
@@ -285,17 +299,31 @@ def test_closed_form_derivatives_equal_autodiff(rng, which, saddle):
     w = jnp.asarray(rng.normal(size=(2, d["x"].size)))
     t = {k: jnp.asarray(rng.normal(size=np.shape(v))) for k, v in d.items()}
     new, ref = MODEL_DERIVATIVES(d, w, t), REFERENCE_DERIVATIVES(d, w, t)
-    (a_new, g_new, j_new, h_new, l_new), (a_ref, g_ref, j_ref, h_ref, l_ref) = new, ref
+    (a_new, g_new, j_new, l_new), (a_ref, g_ref, j_ref, l_ref) = new, ref
     np.testing.assert_allclose(a_new, a_ref, rtol=1e-13, atol=1e-13)
     for k in d:
         np.testing.assert_allclose(g_new[k], g_ref[k], rtol=1e-10, atol=1e-11, err_msg=k)
     np.testing.assert_allclose(j_new, j_ref, rtol=1e-10)
-    for k, j in ((k, j) for k in h_ref for j in h_ref):
-        np.testing.assert_allclose(h_new[k][j], h_ref[k][j], rtol=1e-8, atol=1e-9, err_msg=(k, j))
     np.testing.assert_allclose(l_new, l_ref, rtol=1e-10, atol=1e-10)
     # lensing.hessian is the same forward mode
     h = HESS(_model(d), d["x"], d["y"])
     np.testing.assert_allclose(np.array(h), l_ref.reshape(-1, 4).T, rtol=1e-10, atol=1e-10)
+
+
+def _check_field_hessian(rng, which):
+    d = _regime(rng, which, saddle=False)
+    w = jnp.asarray(rng.normal(size=(2, d["x"].size)))
+    h_new = _field_hessian(_model_deflection, d, w)
+    h_ref = _field_hessian(_reference_deflection, d, w)
+    for k, j in ((k, j) for k in h_ref for j in h_ref):
+        np.testing.assert_allclose(h_new[k][j], h_ref[k][j], rtol=1e-8, atol=1e-9, err_msg=(k, j))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", REGIMES)
+def test_field_hessian_equals_autodiff(rng, which):
+    """Forward-over-reverse through the closed-form JVP (~20 s each, mostly op-by-op set-up)."""
+    _check_field_hessian(rng, which)
 
 
 @pytest.mark.parametrize("which", [v for v in REGIMES if v != "lambda_tan=lambda_rad"])
