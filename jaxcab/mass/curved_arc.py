@@ -48,7 +48,7 @@ Field = Float[Array, "*shape"]
 _EPS_MAX = 0.99999
 
 
-def _sie_values(x1, x2, q2):
+def _sie_values(x1: Field, x2: Field, q2: Array) -> tuple[Field, ...]:
     """(h1, h2, psi, ok, z1, z2) of the SIE in its frame, deflection = b (h1, h2).
 
     The branches and expressions of ``sie._sie_rotated`` (the same values, to the bit), with
@@ -73,12 +73,12 @@ def _sie_values(x1, x2, q2):
     return h1, h2, psi, ok, z1, z2
 
 
-def _atan_series(u, z):
+def _atan_series(u: Field, z: Field) -> Field:
     """The series branch of ``sie._h``: z (1 + u/3 + u²/5 + ...) with u = -s z²."""
     return z * (1.0 + u * (1 / 3 + u * (1 / 5 + u * (1 / 7 + u * (1 / 9 + u * (1 / 11))))))
 
 
-def _dh_ds(s, z, h):
+def _dh_ds(s: Array, z: Field, h: Field) -> Field:
     """``sie._dh_ds(s, z)`` given h = ``sie._h(s, z)`` (not recomputed)."""
     far = jnp.abs(s) > _S_SERIES_DS
     s_far = jnp.where(far, s, 1.0)
@@ -108,10 +108,13 @@ def _cab_sie_parts(x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, al
 
 
 @jax.custom_jvp
-def _cab_sie(x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y):
+def _cab_sie(x: Field, y: Field, *scalars: Array) -> tuple[Field, Field]:
     """CurvedArcSIE deflection from its derived scalars: the SIE (b, q², major axis at phi,
-    centre (cx, cy)), a0 = its deflection at theta0 = (x0, y0), inv = 1/lambda_rad, alpha0."""
-    return _cab_sie_parts(x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y)[0]
+    centre (cx, cy)), a0 = its deflection at theta0 = (x0, y0), inv = 1/lambda_rad, alpha0.
+
+    ``scalars`` = (cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y).
+    """
+    return _cab_sie_parts(x, y, *scalars)[0]
 
 
 def _cab_sie_jvp(primals, tangents):
