@@ -110,3 +110,66 @@ def test_bad_input(fits):
                                    if k != "t"})
     with pytest.raises(ValueError, match="init"):
         fit_macromodel(mock, init="somewhere")
+
+
+def _reference_residuals(v, x, y, sigma):
+    # the residuals of _ps_fit_batch written with the autodiff lens Jacobian
+    import jax.numpy as jnp
+
+    from jaxcab.fit.global_search import PS_PRIOR_E, PS_PRIOR_GAMMA, _lens_from_v
+    from jaxcab.lensing import jacobian, ray_shoot
+
+    lens = _lens_from_v(v)
+    bx, by = ray_shoot(lens, x, y)
+    a = jacobian(lens, x, y)
+    d = jnp.stack([jnp.mean(bx) - bx, jnp.mean(by) - by], axis=-1)
+    u = jnp.linalg.solve(a, d[..., None])[..., 0] / sigma
+    return jnp.concatenate([u[:, 0], u[:, 1], v[1:3] / PS_PRIOR_E, v[5:7] / PS_PRIOR_GAMMA])
+
+
+def test_point_source_fit_reaches_the_reference_least_squares_optimum():
+    """The best candidate of point_source_candidates (lowest chi² + prior) is the optimum of
+    the stage-1 least squares: scipy's least_squares (finite differences) on the residuals
+    written with the autodiff lens Jacobian, started 1e-4 away, returns to it with the same
+    objective; every finite candidate's chi² is that of those residuals."""
+    import jax
+    import jax.numpy as jnp
+    from scipy.optimize import least_squares
+
+    from jaxcab.fit.transforms import Ellipticity
+
+    ref = jax.jit(_reference_residuals)
+    rng, kick = np.random.default_rng(7), np.random.default_rng(8)
+    sigma = 0.004
+    for _ in range(2):
+        # quad-like positions: four ~90 degrees apart on a ~1.3" ring (any such four are fit
+        # exactly by a one-parameter family of SIE + shear lenses)
+        ang = np.arange(4) * np.pi / 2 + rng.uniform(0, 2 * np.pi) + rng.normal(0, 0.2, 4)
+        rad = 1.3 * (1 + 0.1 * rng.normal(size=4))
+        x, y = rad * np.cos(ang) + 0.05, rad * np.sin(ang) - 0.03
+        cands = point_source_candidates(x, y, n_candidates=64, sigma=sigma)
+        r = (1 - cands.q) / (1 + cands.q)
+        e = np.stack([r * np.cos(2 * cands.phi), r * np.sin(2 * cands.phi)], axis=1)
+        v = np.column_stack([np.log(cands.theta_E),
+                             np.asarray(jax.vmap(Ellipticity().inverse)(jnp.asarray(e))),
+                             cands.center_x, cands.center_y,
+                             cands.gamma_ext * np.cos(2 * cands.phi_ext),
+                             cands.gamma_ext * np.sin(2 * cands.phi_ext)])
+
+        def fun(p, x=x, y=y):
+            return np.asarray(ref(jnp.asarray(p), x, y, sigma))
+
+        ok = np.flatnonzero(np.isfinite(cands.chi2))
+        assert ok.size >= 16
+        res = np.stack([fun(v[i]) for i in ok])
+        # atol: v is rebuilt from (q, phi, ...), which loses digits near q = 1
+        np.testing.assert_allclose(np.sum(res[:, :8] ** 2, axis=1), cands.chi2[ok],
+                                   rtol=1e-8, atol=1e-9)
+        k = int(np.argmin(np.sum(res ** 2, axis=1)))
+        # trust-region reflective with 3-point differences: the valley along the degenerate
+        # direction is ~1e4 times narrower than long, too narrow for MINPACK's 2-point
+        # Jacobian
+        sol = least_squares(fun, v[ok[k]] + kick.normal(0, 1e-4, 7), jac="3-point",
+                            x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        np.testing.assert_allclose(np.sum(sol.fun ** 2), np.sum(res[k] ** 2), rtol=1e-9)
+        np.testing.assert_allclose(sol.x, v[ok[k]], atol=1e-6)

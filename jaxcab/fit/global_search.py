@@ -46,10 +46,11 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from jaxcab._checks import not_centre
 from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Objective, _as_batch, value_and_grad
 from jaxcab.fit.setups import MacroModel, macro_params, source_params
 from jaxcab.fit.transforms import Ellipticity, amplitude_angle, q_phi_from_ellipticity
-from jaxcab.lensing import jacobian, ray_shoot
+from jaxcab.lensing import ray_shoot
 from jaxcab.likelihood.problem import CutoutData
 from jaxcab.mass.shear import Shear
 from jaxcab.mass.sie import SIE
@@ -91,27 +92,61 @@ def _lens_from_v(v):
     return SIE(jnp.exp(v[0]), q, phi, v[3], v[4]) + Shear(gamma, phi_ext)
 
 
-def _residuals(v, args):
+def _lens_hessian(lens, x: Float[Array, " 4"], y: Float[Array, " 4"]):
+    """``(f_xx, f_xy, f_yy)`` (each ``(4,)``) of the stage-1 SIE + shear at ``(x, y)``, closed
+    form: in the SIE's frame ``d alpha_i / d x_j = b (r² delta_ij - x_i x_j)~ / (psi r²)`` (the
+    rule of :mod:`jaxcab.mass.sie`'s JVP, 0 at the centre), plus the shear's constants. Equal
+    to :func:`jaxcab.lensing.hessian` to rounding."""
+    sie, shear = lens.components
+    c, s = jnp.cos(sie.phi), jnp.sin(sie.phi)
+    dx, dy = x - sie.center_x, y - sie.center_y
+    x1, x2 = c * dx + s * dy, -s * dx + c * dy
+    psi2 = sie.q**2 * x1**2 + x2**2
+    ok = not_centre(psi2)
+    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
+    inv = jnp.where(ok, sie.theta_E * jnp.sqrt(sie.q)
+                    / (psi * jnp.where(ok, x1**2 + x2**2, 1.0)), 0.0)
+    a11, a12, a22 = x2**2 * inv, -x1 * x2 * inv, x1**2 * inv
+    f_xx = c * c * a11 - 2 * c * s * a12 + s * s * a22 + shear.gamma1
+    f_yy = s * s * a11 + 2 * c * s * a12 + c * c * a22 - shear.gamma1
+    f_xy = c * s * (a11 - a22) + (c * c - s * s) * a12 + shear.gamma2
+    return f_xx, f_xy, f_yy
+
+
+def _residuals(v: Float[Array, " 7"], args) -> Float[Array, " 12"]:
+    """The 8 image-plane position residuals ``A_i^-1 (beta_bar - beta_i) / sigma`` (x then
+    y) and the 4 prior terms of the stage-1 vector ``v``; ``args = (x, y, sigma)``."""
     x, y, sigma = args
     lens = _lens_from_v(v)
     bx, by = ray_shoot(lens, x, y)
-    jac = jacobian(lens, x, y)
+    # the closed-form Hessian, not jaxcab.lensing.jacobian's autodiff one: the LM's Jacobian
+    # of these residuals would otherwise differentiate the SIE's custom JVP rule (~2x the
+    # compile time)
+    f_xx, f_xy, f_yy = _lens_hessian(lens, x, y)
+    a, b, d = 1.0 - f_xx, -f_xy, 1.0 - f_yy
     dx, dy = jnp.mean(bx) - bx, jnp.mean(by) - by
-    a, b, c, d = jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], jac[:, 1, 1]
-    det = a * d - b * c
-    ux = (d * dx - c * dy) / det / sigma
+    det = a * d - b * b
+    ux = (d * dx - b * dy) / det / sigma
     uy = (-b * dx + a * dy) / det / sigma
     prior = jnp.concatenate([v[1:3] / PS_PRIOR_E, v[5:7] / PS_PRIOR_GAMMA])
     return jnp.concatenate([ux, uy, prior])
 
 
 @eqx.filter_jit
-def _ps_fit_batch(v0, x, y, sigma, max_steps: int):
+def _ps_fit_batch(v0: Float[Array, "n 7"], x: Float[Array, " 4"], y: Float[Array, " 4"],
+                  sigma: Float[Array, ""], max_steps: int):
+    """``(v, chi2)``: Levenberg-Marquardt from each start (``(n,)`` position chi², inf
+    where not finite)."""
     solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
 
     def one(v):
+        # jac="bwd" materialises the 12 x 7 Jacobian (jax.jacrev). The default "fwd" keeps
+        # jax.linearize's ~340 intermediates of the residuals as the Jacobian operator, which
+        # the vmapped while loop carries (twice) and selects on at every step: ~4x the
+        # compile time, ~10x the run time (benchmarks/bench_ps_fit.py). jacrev, not jacfwd:
+        # it runs ~5x faster here.
         sol = optx.least_squares(_residuals, solver, v, (x, y, sigma), max_steps=max_steps,
-                                 throw=False)
+                                 options=dict(jac="bwd"), throw=False)
         r = _residuals(sol.value, (x, y, sigma))
         chi2 = jnp.sum(r[:8] ** 2)
         return sol.value, jnp.where(jnp.isfinite(chi2), chi2, jnp.inf)
