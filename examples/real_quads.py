@@ -20,11 +20,12 @@ For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_qua
    ``cab.npz``); for all lenses ``table.md`` and ``ratios.png`` (predicted vs measured).
 
 Nothing reads a truth: these are real data. Resumable: a lens whose ``summary.json``
-exists is not refitted (``--force`` refits it), so an interrupted run keeps finished lenses.
+exists is not refitted, and a finished macromodel (``macro.npz``) is loaded rather than
+refitted (``--force`` refits both), so an interrupted run keeps what it finished.
 
 Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--out DIR] [--cab 30]
 [--init published|generic] [--model epl_shear_multipoles] [--lens-light 0] [--max-steps 500]
-[--starts 4] [--force]``.
+[--starts 3] [--polish] [--force]``.
 """
 
 from __future__ import annotations
@@ -72,8 +73,34 @@ def cutout_maps(obs, result, params=None) -> dict:
             "chi2": float(res.chi2), "n_pixels": int(res.n_pixels)}
 
 
-def fit_lens(q, args) -> tuple[dict, object, object]:
-    """The macromodel and CAB fits of one :class:`~jaxcab.io.real_quads.RealQuad`."""
+def fit_lens(q, args, folder: Path) -> tuple[dict, object, object]:
+    """The macromodel and CAB fits of one :class:`~jaxcab.io.real_quads.RealQuad`, each saved
+    in ``folder`` when done (a finished macromodel is loaded, not refitted, unless
+    ``--force``)."""
+    from jaxcab.fit.storage import load_result, save_result
+
+    saved = folder / "macro.npz"
+    if saved.exists() and not args.force:
+        macro, _, info = load_result(saved)
+        print(f"  macromodel: loaded from {saved}", flush=True)
+        times = {"macro_s": float(info.get("wall_s", float("nan")))}
+    else:
+        macro, times = _fit_macro(q, args)
+        save_result(saved, macro, info={"lens": q.name, "wall_s": times["macro_s"]})
+    times["cab_s"] = 0.0
+    cab = None
+    if args.cab:
+        t1 = time.time()
+        cab = jaxcab.fit_cab(q.observation, n_realizations=args.cab, init=macro,
+                             max_steps=args.max_steps, sample="laplace", certify=True)
+        times["cab_s"] = time.time() - t1
+        print(f"  CAB: {times['cab_s']:.0f} s, {int(np.sum(cab.converged))}/{args.cab} "
+              "converged", flush=True)
+        save_result(folder / "cab.npz", cab, info={"lens": q.name, "wall_s": times["cab_s"]})
+    return times, macro, cab
+
+
+def _fit_macro(q, args):
     multipoles = args.model == "epl_shear_multipoles"
     comps = q.lens_light_components()
     base = comps[0]
@@ -85,19 +112,11 @@ def fit_lens(q, args) -> tuple[dict, object, object]:
     macro = jaxcab.fit_macromodel(
         q.observation, args.model, init=init, lens_light=comps, satellite=q.satellite(),
         priors=q.priors(multipoles=multipoles), sigma_astro=SIGMA_ASTRO,
-        n_starts=args.starts, max_steps=args.max_steps, sample="laplace")
+        n_starts=args.starts, max_steps=args.max_steps, polish=args.polish, sample="laplace")
     t_macro = time.time() - t0
     print(f"  macromodel: {t_macro:.0f} s, loss {macro.loss:.1f}, converged {macro.converged}, "
           f"|grad| {macro.grad_norm:.2g}", flush=True)
-    cab, t_cab = None, 0.0
-    if args.cab:
-        t1 = time.time()
-        cab = jaxcab.fit_cab(q.observation, n_realizations=args.cab, init=macro,
-                             max_steps=args.max_steps, sample="laplace", certify=True)
-        t_cab = time.time() - t1
-        print(f"  CAB: {t_cab:.0f} s, {int(np.sum(cab.converged))}/{args.cab} converged",
-              flush=True)
-    return {"macro_s": t_macro, "cab_s": t_cab}, macro, cab
+    return macro, {"macro_s": t_macro}
 
 
 def _sigma(result) -> list | None:
@@ -250,7 +269,9 @@ def main() -> None:
     ap.add_argument("--lens-light", type=int, default=0,
                     help="extra concentric lens-light Sérsics beyond the published one")
     ap.add_argument("--max-steps", type=int, default=500)
-    ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--starts", type=int, default=3, help="macromodel starts")
+    ap.add_argument("--polish", action="store_true",
+                    help="restart the macromodel at its best start (fit_macromodel's polish)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     root = args.root or default_root()
@@ -258,8 +279,6 @@ def main() -> None:
     if unknown:
         raise SystemExit(f"no lens folder {unknown} under {root}")
     enable_compilation_cache()
-    from jaxcab.fit.storage import save_result
-
     for lens in args.lenses:
         folder = args.out / lens
         if (folder / "summary.json").exists() and not args.force:
@@ -268,10 +287,7 @@ def main() -> None:
         folder.mkdir(parents=True, exist_ok=True)
         print(f"== {lens}", flush=True)
         q = load_real_quad(root / lens)
-        times, macro, cab = fit_lens(q, args)
-        save_result(folder / "macro.npz", macro, info={"lens": lens})
-        if cab is not None:
-            save_result(folder / "cab.npz", cab, info={"lens": lens})
+        times, macro, cab = fit_lens(q, args, folder)
         summary = summarise(q, macro, cab, times, args)
         fits = [("macro", macro, None)]
         if cab is not None:
