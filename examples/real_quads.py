@@ -123,11 +123,26 @@ def _sigma(result) -> list | None:
     return None if result is None or result.sigma is None else np.asarray(result.sigma).tolist()
 
 
-def summarise(q, macro, cab, times: dict, args) -> dict:
+def shown_realization(cab) -> int:
+    """The CAB realisation shown and scored on the data: the first converged one (else 0)."""
+    ok = np.flatnonzero(np.asarray(cab.converged))
+    return int(ok[0]) if ok.size else 0
+
+
+def fit_maps(obs, macro, cab) -> list[tuple[str, dict]]:
+    """``(label, cutout_maps)`` of the macromodel and, if any, the CAB's shown realisation."""
+    maps = [("macro", cutout_maps(obs, macro))]
+    if cab is not None:
+        r0 = shown_realization(cab)
+        maps.append((f"CAB (realisation {r0})",
+                     cutout_maps(obs, cab, {k: v[r0] for k, v in cab.params.items()})))
+    return maps
+
+
+def summarise(q, macro, cab, maps: list[tuple[str, dict]], times: dict, args) -> dict:
     f_obs, c_obs = q.log_flux_ratios()
     s_obs = np.sqrt(np.diag(c_obs))
-    obs = q.observation
-    mm = cutout_maps(obs, macro)
+    mm = maps[0][1]
     s = q.start
     out = {
         "lens": q.name, "init": args.init, "model": args.model,
@@ -146,14 +161,14 @@ def summarise(q, macro, cab, times: dict, args) -> dict:
     }
     if cab is not None:
         ok = np.asarray(cab.converged)
-        r0 = int(np.flatnonzero(ok)[0]) if ok.any() else 0
-        cm = cutout_maps(obs, cab, {k: v[r0] for k, v in cab.params.items()})
+        cm = maps[1][1]
         out["cab"] = {
             "F": np.asarray(cab.log_flux_ratios).tolist(), "sigma": _sigma(cab),
             "n_realizations": int(ok.size), "n_converged": int(ok.sum()),
             "n_certified": None if cab.certified is None else int(np.sum(cab.certified)),
             "sigma_s": cab.sigma_s, "c": cab.c, "stat_kind": cab.stat_kind,
-            "chi2_red_on_data": cm["chi2"] / cm["n_pixels"], "realization_shown": r0,
+            "chi2_red_on_data": cm["chi2"] / cm["n_pixels"],
+            "realization_shown": shown_realization(cab),
             "median_loss": float(np.median(cab.losses[np.arange(ok.size), cab.best])),
         }
     for name in ("macro", "cab"):
@@ -168,15 +183,14 @@ def summarise(q, macro, cab, times: dict, args) -> dict:
     return out
 
 
-def plot_cutouts(path: Path, obs, fits: list[tuple[str, object, dict | None]]) -> None:
+def plot_cutouts(path: Path, name: str, maps: list[tuple[str, dict]]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = []
-    for label, result, params in fits:
-        m = cutout_maps(obs, result, params)
+    for label, m in maps:
         if not rows:
             rows.append(("data", m["data"], "viridis"))
         rows += [(f"{label} model", m["model"], "viridis"),
@@ -196,7 +210,7 @@ def plot_cutouts(path: Path, obs, fits: list[tuple[str, object, dict | None]]) -
                 ax.set_ylabel(title, fontsize=8)
             if r == 0:
                 ax.set_title(f"image {k} (pixel axes)", fontsize=9)
-    fig.suptitle(obs.name)
+    fig.suptitle(name)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -288,13 +302,9 @@ def main() -> None:
         print(f"== {lens}", flush=True)
         q = load_real_quad(root / lens)
         times, macro, cab = fit_lens(q, args, folder)
-        summary = summarise(q, macro, cab, times, args)
-        fits = [("macro", macro, None)]
-        if cab is not None:
-            r0 = summary["cab"]["realization_shown"]
-            fits.append((f"CAB (realisation {r0})", cab,
-                         {k: v[r0] for k, v in cab.params.items()}))
-        plot_cutouts(folder / "cutouts.png", q.observation, fits)
+        maps = fit_maps(q.observation, macro, cab)
+        summary = summarise(q, macro, cab, maps, times, args)
+        plot_cutouts(folder / "cutouts.png", q.name, maps)
         (folder / "summary.json").write_text(json.dumps(summary, indent=1))
         print(table([summary]), flush=True)
     summaries = [json.loads((args.out / lens / "summary.json").read_text())

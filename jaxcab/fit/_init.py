@@ -64,7 +64,7 @@ def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     is the CAB's to absorb); otherwise see
     :func:`lens_light_components`."""
     model, params = _cab_init(mock, init)
-    sat_light = isinstance(init, FitResult) and getattr(init.model, "satellite_light", False)
+    sat_light = isinstance(init, FitResult) and init.model.satellite_light
     if isinstance(init, FitResult) and (init.model.n_lens_light or sat_light) \
             and lens_light == "auto":
         ll = {k: jnp.asarray(v) for k, v in init.params.items()

@@ -20,7 +20,6 @@ from jaxcab.fit._init import _truth_source, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.global_search import check_image_positions, search_starts
 from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, max_steps_option, minimise
-from jaxcab.fit.priors import as_priors
 from jaxcab.fit.results import FitResult
 from jaxcab.fit.sample import NUTSOptions, sample_posterior
 from jaxcab.fit.setups import CABModel, MacroModel, lens_light_params, macro_params
@@ -149,12 +148,12 @@ def fit_macromodel(
     sat0, sat_light = satellite_params(satellite) if satellite is not None else ({}, False)
     setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max,
                        satellite=satellite is not None, satellite_light=sat_light,
-                       priors=as_priors(priors))
+                       priors=priors)
     x_obs, y_obs = check_image_positions(
         *((inp.x_images, inp.y_images) if image_positions is None else image_positions))
     comps = lens_light_components(mock, lens_light, (x_obs, y_obs))
-    # the guesses of the lens light and the satellite
-    ll0 = {**({} if comps is None else lens_light_params(comps)), **sat0}
+    ll0 = {} if comps is None else lens_light_params(comps)  # the lens-light guess
+    extra = {**ll0, **sat0}  # every guess not of the lens or the source
     if comps is not None:
         setup = dataclasses.replace(setup, n_lens_light=len(comps))
     positions = ImagePositions(sigma_astro)
@@ -167,7 +166,7 @@ def fit_macromodel(
             setup, problem, data, positions, x_obs, y_obs, n_starts=n_starts,
             n_candidates=n_candidates, seed=seed,
             prior_width=minimise_options.get("prior_width", DEFAULT_PRIOR_WIDTH),
-            extra=ll0)
+            extra=extra)
     elif isinstance(init, str):
         if init != "truth":
             raise ValueError(f"init must be 'generic', 'truth' or a parameter dict, got "
@@ -176,11 +175,11 @@ def fit_macromodel(
         # the truth's lens and source with the measured image positions
         params0 = macro_params(t.lens_params, _truth_source(mock), x_obs, y_obs,
                                multipoles=setup.multipoles)
-        params0.update(ll0 or {})
+        params0.update(extra)
     elif isinstance(init, dict):
         params0 = dict(init)
         if not any(k.startswith("lens_light_") for k in params0):
-            params0.update({k: v for k, v in ll0.items() if k.startswith("lens_light_")})
+            params0.update(ll0)
         for k, v in sat0.items():
             params0.setdefault(k, v)
         setup.space.validate(params0)  # names, shapes, domains, finite: ValueError

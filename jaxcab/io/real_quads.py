@@ -39,6 +39,8 @@ from jaxcab.io.lenstronomy import (
 from jaxcab.lensing import ray_shoot
 from jaxcab.light.base import LightProfile
 from jaxcab.mass.base import LensProfile
+from jaxcab.mass.epl import EPL
+from jaxcab.mass.shear import Shear
 from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
 from jaxcab.observation import Observation
 
@@ -178,8 +180,8 @@ class RealQuad:
         light and satellite with ``lens_light=`` / ``satellite=``."""
         lens = self.start_lens(satellite=True)
         parts = list(getattr(lens, "components", (lens,)))
-        epl = next(p for p in parts if type(p).__name__ == "EPL")
-        shear = next(p for p in parts if type(p).__name__ == "Shear")
+        epl = next(p for p in parts if isinstance(p, EPL))
+        shear = next(p for p in parts if isinstance(p, Shear))
         x = np.asarray(self.observation.x_images, dtype=float)
         y = np.asarray(self.observation.y_images, dtype=float)
         bx, by = ray_shoot(lens, x, y)
