@@ -20,8 +20,9 @@ For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_qua
    ``cab.npz``); for all lenses ``table.md`` and ``ratios.png`` (predicted vs measured).
 
 Nothing reads a truth: these are real data. Resumable: a lens whose ``summary.json``
-exists is not refitted, and a finished macromodel (``macro.npz``) is loaded rather than
-refitted (``--force`` refits both), so an interrupted run keeps what it finished.
+exists with ``--cab`` realisations is not refitted, and a finished macromodel
+(``macro.npz``) or CAB of that size (``cab.npz``) is loaded rather than refitted
+(``--force`` refits both), so an interrupted run keeps what it finished.
 
 Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--out DIR] [--cab 30]
 [--init published|generic] [--model epl_shear_multipoles] [--lens-light 0] [--max-steps 500]
@@ -89,6 +90,14 @@ def fit_lens(q, args, folder: Path) -> tuple[dict, object, object]:
         save_result(saved, macro, info={"lens": q.name, "wall_s": times["macro_s"]})
     times["cab_s"] = 0.0
     cab = None
+    saved = folder / "cab.npz"
+    if args.cab and saved.exists() and not args.force:
+        cab, _, info = load_result(saved)
+        if np.size(cab.converged) == args.cab:
+            print(f"  CAB: loaded from {saved}", flush=True)
+            times["cab_s"] = float(info.get("wall_s", float("nan")))
+            return times, macro, cab
+        cab = None
     if args.cab:
         t1 = time.time()
         cab = jaxcab.fit_cab(q.observation, n_realizations=args.cab, init=macro,
@@ -96,7 +105,7 @@ def fit_lens(q, args, folder: Path) -> tuple[dict, object, object]:
         times["cab_s"] = time.time() - t1
         print(f"  CAB: {times['cab_s']:.0f} s, {int(np.sum(cab.converged))}/{args.cab} "
               "converged", flush=True)
-        save_result(folder / "cab.npz", cab, info={"lens": q.name, "wall_s": times["cab_s"]})
+        save_result(saved, cab, info={"lens": q.name, "wall_s": times["cab_s"]})
     return times, macro, cab
 
 
@@ -295,7 +304,10 @@ def main() -> None:
     enable_compilation_cache()
     for lens in args.lenses:
         folder = args.out / lens
-        if (folder / "summary.json").exists() and not args.force:
+        done = folder / "summary.json"
+        if done.exists() and not args.force and (
+                not args.cab or json.loads(done.read_text()).get("cab", {}).get(
+                    "n_realizations") == args.cab):
             print(f"== {lens}: done (summary.json exists; --force refits)", flush=True)
             continue
         folder.mkdir(parents=True, exist_ok=True)
