@@ -5,6 +5,7 @@ The folder is ``$JAXCAB_REAL_QUADS``, or ``shared/data/real_quads`` beside the c
 """
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,3 +122,35 @@ def test_published_model_as_a_fit_set_up(lens):
     mu = np.asarray(magnification(plain.lens(params), params["ps_x"], params["ps_y"]))
     np.testing.assert_allclose(mu, q.meta["checks"]["macromodel_mu"], atol=2e-3)
     assert float(params["t"]) + 1.0 == pytest.approx(q.start["gamma"], abs=1e-12)
+
+
+def test_residual_resampling_keeps_the_likelihood_noise_level():
+    """Residual realisations of J1251's committed macromodel fit (PSF variance map on): each
+    pixel's draw is normalised by the likelihood's own variance (pixel noise + PSF-model
+    variance), so a resampled data set has, at the fit's parameters, the data's chi² (to the
+    scatter of a bootstrap); with the pixel noise alone the quasar-core residuals, moved onto
+    the arcs, gave 3x the data's chi²."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxcab.fit import fit_inputs
+    from jaxcab.fit.resample import residual_realizations
+    from jaxcab.fit.storage import load_result
+    from jaxcab.likelihood import log_likelihood
+
+    saved = (Path(__file__).parents[1] / "examples" / "results" / "real_quads" / "J1251+2935"
+             / "macro.npz")
+    fit, _, _ = load_result(saved)
+    q = load_real_quad(ROOT / "J1251+2935")
+    inp = fit_inputs(q.observation)
+    p = {k: jnp.asarray(v) for k, v in fit.params.items()}
+    built = fit.model.build(p)
+    res = log_likelihood(inp.problem, inp.data, *built)
+    r = residual_realizations(jax.random.PRNGKey(0), inp.problem, inp.data, fit.model,
+                              fit.params, 4)
+    mask = np.asarray(inp.problem.mask)
+    np.testing.assert_allclose(((np.asarray(inp.data.data) - r.model) / r.sigma)[mask],
+                               -np.asarray(res.residuals)[mask], rtol=1e-9, atol=1e-12)
+    new = fit_inputs(q.observation, images=r.images).data
+    chi2 = np.asarray(log_likelihood(inp.problem, new, *built).chi2)
+    assert np.all(np.abs(chi2 / float(res.chi2) - 1.0) < 0.1), (chi2, float(res.chi2))

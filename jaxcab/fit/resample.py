@@ -8,7 +8,10 @@ CAB fits are drawn from the residuals of an acceptable fit. Here (used by
 1. the best-fit model cutouts ``m`` of the fit (amplitudes solved linearly on the data, as in
    the fit) and the residuals ``r = d - m`` on the real cutout pixels;
 2. the rms ``sigma``: the given noise map, or the model-based ``sqrt(sigma_bkg² + max(m, 0) /
-   t_exp)``;
+   t_exp)``, plus the PSF-model variance around the quasar images where the PSF has a
+   variance map (:func:`jaxcab.likelihood.imaging.psf_variance`): the variance the
+   likelihood uses, so that the PSF residuals at the quasar cores are not moved, at their
+   full size, onto faint arc pixels;
 3. realisation ``k`` = ``m + sigma * r*``, with ``r*`` drawn per pixel, independently and with
    replacement, from the pool of normalised residuals ``r / sigma`` of all cutout pixels
    (:func:`jaxcab.imaging.noise.resample_residuals`): the empirical noise distribution at the
@@ -32,7 +35,7 @@ from jaxtyping import PRNGKeyArray
 
 from jaxcab._checks import is_int
 from jaxcab.imaging.noise import resample_residuals, variance
-from jaxcab.likelihood.imaging import log_likelihood
+from jaxcab.likelihood.imaging import has_psf_variance_map, log_likelihood, psf_variance
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
 
 #: Largest reduced chi² of a fit whose residuals are resampled as noise.
@@ -69,7 +72,8 @@ def residual_realizations(
     if not is_int(n) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
     p = {k: jnp.asarray(v) for k, v in params.items()}
-    res = log_likelihood(problem, data, *setup.build(p))
+    built = setup.build(p)
+    res = log_likelihood(problem, data, *built)
     mask = np.asarray(problem.mask)
     model = np.where(mask, np.asarray(res.model), 0.0)
     chi2_red = float(res.chi2) / problem.n_pixels
@@ -82,6 +86,8 @@ def residual_realizations(
         var = np.asarray(variance(model, data.noise))
     else:
         var = np.asarray(data.fixed_variance)
+    if has_psf_variance_map(problem) and built[2] is not None:
+        var = var + np.asarray(psf_variance(problem, data.data, built[2]))
     sigma = np.where(mask, np.sqrt(var), 1.0)
     residuals = np.where(mask, np.asarray(data.data) - model, 0.0)
     draws = np.asarray(resample_residuals(key, residuals, sigma, int(n), mask=mask))

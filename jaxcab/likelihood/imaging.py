@@ -141,7 +141,8 @@ def psf_variance(
     return jnp.where(problem.mask, jnp.einsum("p,cphw->chw", amp2, maps), 0.0)
 
 
-def _has_variance_map(problem: CutoutProblem) -> bool:
+def has_psf_variance_map(problem: CutoutProblem) -> bool:
+    """Whether the likelihood adds the PSF-model variance (a PixelPSF with a variance map)."""
     return isinstance(problem.psf, PixelPSF) and problem.psf.variance_map is not None
 
 
@@ -200,7 +201,7 @@ def log_likelihood(
     mask = problem.mask.ravel()
     opts = dict(ridge=ridge, degenerate_tol=degenerate_tol)
 
-    use_e = _has_variance_map(problem) and point_sources is not None
+    use_e = has_psf_variance_map(problem) and point_sources is not None
 
     def one(d, var_solve, var_fixed):
         extra = psf_variance(problem, d, point_sources) if use_e else None
