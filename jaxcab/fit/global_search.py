@@ -46,14 +46,13 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from jaxcab._checks import not_centre
 from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Objective, _as_batch, value_and_grad
 from jaxcab.fit.setups import MacroModel, macro_params, source_params
 from jaxcab.fit.transforms import Ellipticity, amplitude_angle, q_phi_from_ellipticity
 from jaxcab.lensing import ray_shoot
 from jaxcab.likelihood.problem import CutoutData
 from jaxcab.mass.shear import Shear
-from jaxcab.mass.sie import SIE
+from jaxcab.mass.sie import SIE, sie_inv_r, sie_values
 from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
 
 #: prior widths of the point-source stage on the unconstrained ellipticity and the shear
@@ -101,11 +100,8 @@ def _lens_hessian(lens, x: Float[Array, " 4"], y: Float[Array, " 4"]):
     c, s = jnp.cos(sie.phi), jnp.sin(sie.phi)
     dx, dy = x - sie.center_x, y - sie.center_y
     x1, x2 = c * dx + s * dy, -s * dx + c * dy
-    psi2 = sie.q**2 * x1**2 + x2**2
-    ok = not_centre(psi2)
-    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
-    inv = jnp.where(ok, sie.theta_E * jnp.sqrt(sie.q)
-                    / (psi * jnp.where(ok, x1**2 + x2**2, 1.0)), 0.0)
+    psi, ok = sie_values(x1, x2, sie.q**2)[2:4]
+    inv = sie.theta_E * jnp.sqrt(sie.q) * sie_inv_r(x1, x2, psi, ok)
     a11, a12, a22 = x2**2 * inv, -x1 * x2 * inv, x1**2 * inv
     f_xx = c * c * a11 - 2 * c * s * a12 + s * s * a22 + shear.gamma1
     f_yy = s * s * a11 + 2 * c * s * a12 + c * c * a22 - shear.gamma1

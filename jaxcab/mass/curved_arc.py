@@ -39,56 +39,20 @@ from jaxtyping import Array, ArrayLike, Float
 
 from jaxcab._checks import as_float, check_range, is_concrete, not_centre
 from jaxcab.mass.base import LensProfile, _broadcast
-from jaxcab.mass.sie import _S_SERIES, _S_SERIES_DS, _rotate, _unrotate, sie_deflection_rotated
+from jaxcab.mass.sie import (
+    _rotate,
+    _unrotate,
+    dh_ds,
+    sie_deflection_rotated,
+    sie_inv_r,
+    sie_values,
+)
 
 Coord = Float[ArrayLike, "*shape"]
 Field = Float[Array, "*shape"]
 
 # lenstronomy bounds the SIE ellipticity epsilon = (1 - q²)/(1 + q²) at 0.99999
 _EPS_MAX = 0.99999
-
-
-def _sie_values(x1: Field, x2: Field, q2: Array) -> tuple[Field, ...]:
-    """(h1, h2, psi, ok, z1, z2) of the SIE in its frame, deflection = b (h1, h2).
-
-    The branches and expressions of ``sie._sie_rotated`` (the same values, to the bit), with
-    one arctan and one arctanh per point instead of two of each: q² is one number for all
-    points, and its side of 1 only swaps which component takes which.
-    """
-    psi2 = q2 * x1**2 + x2**2
-    ok = not_centre(psi2)
-    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
-    z1 = jnp.where(ok, x1 / psi, 0.0)
-    z2 = jnp.where(ok, x2 / psi, 0.0)
-    s = 1.0 - q2
-    pos = s > _S_SERIES
-    neg = s < -_S_SERIES
-    rs = jnp.sqrt(jnp.where(pos, s, jnp.where(neg, -s, 1.0)))
-    f_atan = jnp.arctan(rs * jnp.where(neg, z2, z1)) / rs
-    # argument 0 on the series branch, where rs z = 1 would make it infinite
-    f_atanh = jnp.arctanh(rs * jnp.where(pos, z2, jnp.where(neg, z1, 0.0))) / rs
-    s_small = jnp.where(pos | neg, 0.0, s)
-    h1 = jnp.where(pos, f_atan, jnp.where(neg, f_atanh, _atan_series(-s_small * z1**2, z1)))
-    h2 = jnp.where(pos, f_atanh, jnp.where(neg, f_atan, _atan_series(s_small * z2**2, z2)))
-    return h1, h2, psi, ok, z1, z2
-
-
-def _atan_series(u: Field, z: Field) -> Field:
-    """The series branch of ``sie._h``: z (1 + u/3 + u²/5 + ...) with u = -s z²."""
-    return z * (1.0 + u * (1 / 3 + u * (1 / 5 + u * (1 / 7 + u * (1 / 9 + u * (1 / 11))))))
-
-
-def _dh_ds(s: Array, z: Field, h: Field) -> Field:
-    """``sie._dh_ds(s, z)`` given h = ``sie._h(s, z)`` (not recomputed)."""
-    far = jnp.abs(s) > _S_SERIES_DS
-    s_far = jnp.where(far, s, 1.0)
-    closed = (z / (1.0 + s_far * z**2) - h) / (2.0 * s_far)
-    u = -jnp.where(far, 0.0, s) * z**2
-    coef = [(j + 1) / (2 * j + 3) for j in range(14)]
-    poly = coef[-1]
-    for c in coef[-2::-1]:
-        poly = c + u * poly
-    return jnp.where(far, closed, -(z**3) * poly)
 
 
 def _is_zero(t) -> bool:
@@ -98,7 +62,7 @@ def _is_zero(t) -> bool:
 def _cab_sie_parts(x, y, cx, cy, phi, b, q2, inv, x0, y0, a0x, a0y, alpha0_x, alpha0_y):
     # the operations of _assemble around CurvedArcSIE._alpha_sie, in the same order
     x1, x2 = _rotate(x - cx, y - cy, phi)
-    h1, h2, psi, ok, z1, z2 = _sie_values(x1, x2, q2)
+    h1, h2, psi, ok, z1, z2 = sie_values(x1, x2, q2)
     ax, ay = _unrotate(b * h1, b * h2, phi)
     out = (
         inv * (ax - a0x) + (1.0 - inv) * (x - x0) + alpha0_x,
@@ -142,7 +106,7 @@ def _cab_sie_jvp(primals, tangents):
     t1 = t2 = 0.0  # the SIE's tangent in its own frame
     move = (dx, dy, dcx, dcy) != (None,) * 4
     if move or dq2 is not None:
-        inv_r = jnp.where(ok, 1.0 / (psi * jnp.where(ok, x1**2 + x2**2, 1.0)), 0.0)
+        inv_r = sie_inv_r(x1, x2, psi, ok)
     if move:
         d1, d2 = _rotate(total(dx, neg(dcx)), total(dy, neg(dcy)), phi)
         bj = b * inv_r
@@ -157,8 +121,8 @@ def _cab_sie_jvp(primals, tangents):
     if dq2 is not None:
         s = 1.0 - q2
         half = 0.5 * x1**2 * inv_r
-        t1 = t1 + b * (-_dh_ds(s, z1, h1) - x1 * half) * dq2
-        t2 = t2 + b * (_dh_ds(-s, z2, h2) - x2 * half / q2) * dq2
+        t1 = t1 + b * (-dh_ds(s, z1, h1) - x1 * half) * dq2
+        t2 = t2 + b * (dh_ds(-s, z2, h2) - x2 * half / q2) * dq2
     tx, ty = _unrotate(t1, t2, phi)
     tx, ty = inv * tx, inv * ty
     if dinv is not None:

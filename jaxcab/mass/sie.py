@@ -11,9 +11,11 @@ angle ``phi`` counter-clockwise from +x. With ``b = theta_E sqrt(q)`` and
     alpha_1 = b / sqrt(1 - q²) * atan(sqrt(1 - q²) x1 / psi)
     alpha_2 = b / sqrt(1 - q²) * atanh(sqrt(1 - q²) x2 / psi)
 
-written here with one real function ``_h(s, z)`` (``atan(sqrt(s) z) / sqrt(s)`` continued to
-``atanh`` for s < 0 and to its Taylor series near s = 0), so the same code is exact at q = 1
-and analytic in q across q = 1: q > 1 is an SIE with axis ratio 1/q rotated by pi/2. The
+written here with one real function ``h(s, z) = atan(sqrt(s) z) / sqrt(s)`` continued to
+``atanh`` for s < 0 and to its Taylor series near s = 0 (:func:`sie_values`), so the same
+code is exact at q = 1 and analytic in q across q = 1: q > 1 is an SIE with axis ratio 1/q
+rotated by pi/2. The SIE pieces (:func:`sie_values`, :func:`sie_inv_r`, :func:`dh_ds`) are
+shared with the curved-arc model and the global search's closed-form Hessian. The
 public :class:`SIE` restricts q to (0, 1]; the curved-arc model uses q > 1 internally.
 """
 
@@ -30,41 +32,63 @@ from jaxcab.mass.base import LensProfile, _broadcast
 # |s| below which atan(sqrt(s) z)/sqrt(s) is replaced by its series: at |s z²| <= 1e-3 six
 # terms are exact to ~1e-19 and the closed form would lose ~3 digits in d/ds by cancellation.
 _S_SERIES = 1e-3
-# the same switch for d/ds of that function (see _dh_ds)
+# the same switch for d/ds of that function (see dh_ds)
 _S_SERIES_DS = 0.05
 
 Coord = Float[ArrayLike, "*shape"]
 Field = Float[Array, "*shape"]
 
 
-def _h(s: Array, z: Array) -> Array:
-    """atan(sqrt(s) z) / sqrt(s) for real s (atanh branch for s < 0), analytic in s at 0.
+def sie_values(x1: Field, x2: Field, q2: Array) -> tuple[Field, ...]:
+    """``(h1, h2, psi, ok, z1, z2)`` of the SIE in its frame, for any q² > 0: deflection
+    ``b (h1, h2)``, ``psi = sqrt(q² x1² + x2²)``, ``ok`` False at the centre (h = z = 0 there).
 
-    Needs ``s z² > -1`` (true for the SIE, where |z| <= 1 on the atanh branch).
+    ``h1 = atan(sqrt(s) z1) / sqrt(s)``, ``h2 = atanh(sqrt(s) z2) / sqrt(s)`` with s = 1 - q²,
+    z = x / psi, continued to atanh / atan for s < 0 and to their series near s = 0 (analytic
+    in q² across 1). One arctan and one arctanh per point: the side of 1 that q² is on only
+    swaps which component takes which (|sqrt(|s|) z| < 1 on each atanh branch).
     """
+    psi2 = q2 * x1**2 + x2**2
+    ok = not_centre(psi2)
+    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
+    z1 = jnp.where(ok, x1 / psi, 0.0)
+    z2 = jnp.where(ok, x2 / psi, 0.0)
+    s = 1.0 - q2
     pos = s > _S_SERIES
     neg = s < -_S_SERIES
-    small = ~(pos | neg)
-    rs_pos = jnp.sqrt(jnp.where(pos, s, 1.0))
-    rs_neg = jnp.sqrt(jnp.where(neg, -s, 1.0))
-    z_neg = jnp.where(neg, z, 0.0)
-    f_pos = jnp.arctan(rs_pos * z) / rs_pos
-    f_neg = jnp.arctanh(rs_neg * z_neg) / rs_neg
-    u = -jnp.where(small, s, 0.0) * z**2
-    series = z * (1.0 + u * (1 / 3 + u * (1 / 5 + u * (1 / 7 + u * (1 / 9 + u * (1 / 11))))))
-    return jnp.where(pos, f_pos, jnp.where(neg, f_neg, series))
+    rs = jnp.sqrt(jnp.where(pos, s, jnp.where(neg, -s, 1.0)))
+    f_atan = jnp.arctan(rs * jnp.where(neg, z2, z1)) / rs
+    # argument 0 on the series branch, where rs z = 1 would make it infinite
+    f_atanh = jnp.arctanh(rs * jnp.where(pos, z2, jnp.where(neg, z1, 0.0))) / rs
+    s_small = jnp.where(pos | neg, 0.0, s)
+    h1 = jnp.where(pos, f_atan, jnp.where(neg, f_atanh, _atan_series(-s_small * z1**2, z1)))
+    h2 = jnp.where(pos, f_atanh, jnp.where(neg, f_atan, _atan_series(s_small * z2**2, z2)))
+    return h1, h2, psi, ok, z1, z2
 
 
-def _dh_ds(s: Array, z: Array) -> Array:
-    """d/ds of :func:`_h`: ``(z / (1 + s z²) - h) / (2 s)``, its series for |s| <= 0.05.
+def _atan_series(u: Field, z: Field) -> Field:
+    """atan(sqrt(s) z) / sqrt(s) near s = 0: z (1 + u/3 + u²/5 + ...) with u = -s z²."""
+    return z * (1.0 + u * (1 / 3 + u * (1 / 5 + u * (1 / 7 + u * (1 / 9 + u * (1 / 11))))))
+
+
+def sie_inv_r(x1: Field, x2: Field, psi: Field, ok: Field) -> Field:
+    """``1 / (psi r²)`` in the SIE's frame (0 at the centre): the SIE Jacobian there is
+    ``d alpha_i / d x_j = b (r² delta_ij - x_i x_j)~ / (psi r²)``, i.e. ``b inv_r (x2², -x1 x2,
+    x1²)`` for (11, 12, 22)."""
+    return jnp.where(ok, 1.0 / (psi * jnp.where(ok, x1**2 + x2**2, 1.0)), 0.0)
+
+
+def dh_ds(s: Array, z: Field, h: Field) -> Field:
+    """d/ds of ``h(s, z) = atan(sqrt(s) z) / sqrt(s)`` given h (one of :func:`sie_values`'):
+    ``(z / (1 + s z²) - h) / (2 s)``, its series for |s| <= 0.05.
 
     With ``u = -s z²`` (|u| <= 0.053 for the SIE, where z² <= 1 / q²): ``-z³ sum_j (j + 1)
     u^j / (2j + 3)``, 14 terms (exact to ~1e-19). The closed form cancels by ~|s z²|, which
-    second derivatives (curved_arc_quantities) square: hence a wider series range than _h's.
+    second derivatives (curved_arc_quantities) square: hence a wider series range than h's.
     """
     far = jnp.abs(s) > _S_SERIES_DS
     s_far = jnp.where(far, s, 1.0)
-    closed = (z / (1.0 + s_far * z**2) - _h(s_far, z)) / (2.0 * s_far)
+    closed = (z / (1.0 + s_far * z**2) - h) / (2.0 * s_far)
     u = -jnp.where(far, 0.0, s) * z**2
     coef = [(j + 1) / (2 * j + 3) for j in range(14)]
     poly = coef[-1]
@@ -90,34 +114,23 @@ def sie_deflection_rotated(x1: Array, x2: Array, b: Array, q2: Array) -> tuple[A
 
 @jax.custom_jvp
 def _sie_rotated(x1, x2, b, q2):
-    psi2 = q2 * x1**2 + x2**2
-    ok = not_centre(psi2)
-    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
-    z1 = jnp.where(ok, x1 / psi, 0.0)
-    z2 = jnp.where(ok, x2 / psi, 0.0)
-    s = 1.0 - q2
-    return b * _h(s, z1), b * _h(-s, z2)
+    h1, h2 = sie_values(x1, x2, q2)[:2]
+    return b * h1, b * h2
 
 
 @_sie_rotated.defjvp
 def _sie_deflection_rotated_jvp(primals, tangents):
     x1, x2, b, q2 = primals
     dx1, dx2, db, dq2 = tangents
-    psi2 = q2 * x1**2 + x2**2
-    ok = not_centre(psi2)
-    psi = jnp.sqrt(jnp.where(ok, psi2, 1.0))
-    z1 = jnp.where(ok, x1 / psi, 0.0)
-    z2 = jnp.where(ok, x2 / psi, 0.0)
+    h1, h2, psi, ok, z1, z2 = sie_values(x1, x2, q2)
     s = 1.0 - q2
-    h1, h2 = _h(s, z1), _h(-s, z2)
-    # 1 + s z1² = r² / psi² and 1 - s z2² = q² r² / psi²; at the centre everything is 0
-    inv = jnp.where(ok, 1.0 / (psi * jnp.where(ok, x1**2 + x2**2, 1.0)), 0.0)
+    inv = sie_inv_r(x1, x2, psi, ok)
     a11 = b * x2**2 * inv
     a12 = -b * x1 * x2 * inv
     a22 = b * x1**2 * inv
     half = 0.5 * x1**2 * inv
-    a1q = b * (-_dh_ds(s, z1) - x1 * half)
-    a2q = b * (_dh_ds(-s, z2) - x2 * half / q2)
+    a1q = b * (-dh_ds(s, z1, h1) - x1 * half)
+    a2q = b * (dh_ds(-s, z2, h2) - x2 * half / q2)
     t1 = a11 * dx1 + a12 * dx2 + h1 * db + a1q * dq2
     t2 = a12 * dx1 + a22 * dx2 + h2 * db + a2q * dq2
     return (b * h1, b * h2), (t1, t2)
