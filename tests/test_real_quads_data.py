@@ -15,7 +15,7 @@ from jaxcab.io.real_quads import SHARED_LENSES, find_real_quads, load_real_quad
 from jaxcab.lensing import magnification
 from jaxcab.light.point_source import PointSources
 from jaxcab.likelihood.imaging import psf_variance, psf_variance_amplitudes
-from jaxcab.likelihood.problem import make_data, problem_for
+from jaxcab.likelihood.problem import make_data, make_problem, problem_for
 
 ROOT = find_real_quads(__file__)
 pytestmark = pytest.mark.skipif(ROOT is None, reason="shared real_quads folder not found")
@@ -84,6 +84,19 @@ def test_psf_variance_on_real_data():
                                    rtol=1e-12)
     e = np.asarray(psf_variance(problem, data.data, ps))
     assert np.all(e.reshape(4, -1).max(axis=1) > float(obs.noise.sigma_bkg) ** 2)
+    # the observation's problem fixes the boxes at the observed positions: a model position a
+    # pixel away gets the same amplitudes (no step in the likelihood), where lenstronomy's
+    # rule (a problem without fixed boxes) moves its box with the model
+    moved = PointSources(obs.x_images + 0.05, obs.y_images - 0.05, np.ones(4))  # > 1 pixel
+    np.testing.assert_array_equal(psf_variance_amplitudes(problem, data.data, moved), amp)
+    free = make_problem(obs.frame, obs.cutouts, obs.psf, obs.supersampling,
+                        pad_to=problem.shape[1:])
+    assert free.amp_boxes is None
+    np.testing.assert_array_equal(psf_variance_amplitudes(free, data.data, ps), amp)
+    assert np.all(np.asarray(psf_variance_amplitudes(free, data.data, moved)) != amp)
+    with pytest.raises(ValueError, match="amplitude boxes"):
+        psf_variance_amplitudes(problem, data.data, PointSources(obs.x_images[:3],
+                                                                 obs.y_images[:3], np.ones(3)))
 
 
 @pytest.mark.parametrize("lens", SHARED_LENSES)

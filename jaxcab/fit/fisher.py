@@ -94,7 +94,7 @@ from jaxcab.fit.setups import CABModel, MacroModel, macro_params, with_lens_ligh
 from jaxcab.fit.transforms import ParameterSpace
 from jaxcab.imaging.noise import variance
 from jaxcab.likelihood.design import design_matrix, render_cutouts, with_amplitudes
-from jaxcab.likelihood.imaging import log_likelihood
+from jaxcab.likelihood.imaging import has_psf_variance_map, log_likelihood, psf_variance
 from jaxcab.likelihood.positions import ImagePositions, image_position_residuals
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
 from jaxcab.mocks.mock import Mock
@@ -287,7 +287,8 @@ def fisher_information(
     The amplitudes are solved against ``data`` (as the likelihood does); ``J`` is taken at
     fixed amplitudes by forward-mode autodiff over all cutout pixels, the padded ones
     weighted 0. ``C``: the model-based variance of the solved model, or the data's fixed
-    variance (noise map). ``positions``: the image-position term of the fits, whose
+    variance (noise map), plus the PSF-model variance where the PSF has a variance map (as
+    the likelihood). ``positions``: the image-position term of the fits, whose
     Gauss-Newton curvature ``J_r^T J_r`` (the Fisher information of ``chi²/2``, ``r`` its
     residuals; its exact Hessian where the images map to one source point, as at the truth)
     is added.
@@ -310,6 +311,8 @@ def fisher_information(
         var = variance(m, data.noise)
     else:
         var = jnp.ravel(data.fixed_variance)
+    if has_psf_variance_map(problem) and ps is not None:
+        var = var + jnp.ravel(psf_variance(problem, data.data, ps))
     w = jnp.where(mask, 1.0 / jnp.where(mask, var, 1.0), 0.0)
     a = jnp.concatenate([jac, cols], axis=1)
     full = a.T @ (a * w[:, None])

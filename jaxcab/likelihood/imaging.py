@@ -25,7 +25,10 @@ model structure):
    (round(col - 0.49999), round(row - 0.49999)), 0) / (sum of the kernel's central 5 x 5)``,
    0 within 3 pixels of the frame edge; so does jaxcab (on the cutout pixels of that box,
    which :class:`~jaxcab.observation.Observation` checks hold the whole box). ``A_k`` is
-   piecewise constant in the positions: no gradient flows through it;
+   piecewise constant in the positions: no gradient flows through it. A problem made from
+   an observation (:func:`~jaxcab.likelihood.problem.problem_for`) fixes the boxes at the
+   observed image positions, so the likelihood has no steps where a model position crosses
+   a pixel edge (lenstronomy's differs from it only there);
 6. optionally the image-position term (:mod:`~jaxcab.likelihood.positions`):
    ``log L += -(chi²_src + chi²_obs) / 2``.
 
@@ -102,10 +105,18 @@ def psf_variance_amplitudes(
 ) -> Float[Array, " n_ps"]:
     """The point-source amplitudes of the PSF variance term, from the data as lenstronomy
     1.14.2's ``kernel_util.estimate_amp`` (see the module docstring), ``(n_ps,)``; no
-    gradient. Counts the cutout pixels of each 5 x 5 box."""
-    i, j = problem.frame.arcsec_to_pixel(point_sources.x, point_sources.y)
-    xi = jnp.round(jax.lax.stop_gradient(j) - 0.49999)
-    yi = jnp.round(jax.lax.stop_gradient(i) - 0.49999)
+    gradient. Counts the cutout pixels of each 5 x 5 box, centred at the point sources, or at
+    ``problem.amp_boxes`` where the problem fixes them."""
+    if problem.amp_boxes is None:
+        i, j = problem.frame.arcsec_to_pixel(point_sources.x, point_sources.y)
+        xi = jnp.round(jax.lax.stop_gradient(j) - 0.49999)
+        yi = jnp.round(jax.lax.stop_gradient(i) - 0.49999)
+    else:
+        if problem.amp_boxes.shape[0] != jnp.size(point_sources.x):
+            raise ValueError(f"the problem fixes {problem.amp_boxes.shape[0]} PSF-variance "
+                             f"amplitude boxes, the model has {jnp.size(point_sources.x)} "
+                             "point sources")
+        xi, yi = problem.amp_boxes[:, 0], problem.amp_boxes[:, 1]
     n0, n1 = problem.frame.shape  # lenstronomy: num_pix_x, num_pix_y = np.shape(data)
     inside = (xi > 2) & (xi < n0 - 2) & (yi > 2) & (yi < n1 - 2)
     _, h, w = problem.shape

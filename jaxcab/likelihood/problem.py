@@ -60,7 +60,9 @@ class CutoutProblem(eqx.Module):
     (sub-pixel centres, arcsec, ``(n_cut, Hs, Ws)``); ``x_pix`` ``(n_cut, W)``, ``y_pix``
     ``(n_cut, H)`` (pixel centres); ``mask`` ``(n_cut, H, W)``, True on real cutout pixels;
     ``windows`` ``(n_cut, 4)`` int, ``(row0, col0, ny, nx)`` of each cutout (:attr:`cutouts`
-    gives them as :class:`Cutout`, outside ``jit``).
+    gives them as :class:`Cutout`, outside ``jit``); ``amp_boxes`` ``(n_ps, 2)``: None, or
+    the frame (column, row) of each point source's amplitude box of the PSF-variance term,
+    held fixed (:func:`make_problem`'s ``psf_amplitude_at``).
 
     The placement of the cutouts is data, not static configuration: two lenses whose cutouts
     have the same padded shape share one compiled likelihood (a campaign compiles once).
@@ -78,6 +80,7 @@ class CutoutProblem(eqx.Module):
     supersampling: int = eqx.field(static=True)
     margin: int = eqx.field(static=True)
     bin_first: bool = eqx.field(static=True)
+    amp_boxes: Float[Array, "n_ps 2"] | None = None
 
     def apply_blur(self, sb: Float[Array, "*b n_cut Hs Ws"]) -> Float[Array, "*b n_cut H W"]:
         """Surface brightness on the sub-pixel grids -> flux per cutout pixel.
@@ -131,6 +134,7 @@ def make_problem(
     *,
     supersampled_convolution: bool = False,
     pad_to: tuple[int, int] | None = None,
+    psf_amplitude_at: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> CutoutProblem:
     """Build the :class:`CutoutProblem` of ``cutouts`` (validated: on the frame, disjoint) of
     ``frame``, with the extended light supersampled ``supersampling`` times and traced over a
@@ -146,7 +150,11 @@ def make_problem(
     kernel's ``supersampling_factor`` (otherwise ``ValueError``). ``pad_to``: ``(H, W)``, pad
     the stacks to this shape (at least the largest cutout) instead of the largest cutout,
     so that lenses whose cutouts were shrunk (cusps, folds) share the compiled code of the
-    nominal size."""
+    nominal size. ``psf_amplitude_at``: ``(x, y)`` (arcsec) of the point sources in the data
+    (a PixelPSF with a variance map only): the PSF-variance term takes each amplitude from
+    the data box at that fixed place, not at the model's current position as lenstronomy
+    does, whose box jumps by a pixel as a position crosses a pixel edge (a step in the
+    likelihood that stalls a gradient fit and breaks finite-difference Hessians)."""
     if not isinstance(frame, PixelGrid):
         raise ValueError(f"frame must be a PixelGrid, got {type(frame).__name__}")
     if not isinstance(psf, GaussianPSF | PixelPSF):
@@ -176,8 +184,17 @@ def make_problem(
     x_pix, y_pix = cutout_pixel_centres(frame, cutouts, **pad)
     _, mask = stack_cutouts(jnp.zeros(frame.shape), cutouts, **pad)
     windows = jnp.asarray([(c.row0, c.col0, c.ny, c.nx) for c in cutouts], dtype=jnp.int32)
+    boxes = None
+    if psf_amplitude_at is not None:
+        if not (isinstance(psf, PixelPSF) and psf.variance_map is not None):
+            raise ValueError("psf_amplitude_at needs a PixelPSF with a variance_map")
+        xa, ya = (np.atleast_1d(np.asarray(v, dtype=float)) for v in psf_amplitude_at)
+        if xa.shape != ya.shape or xa.ndim != 1 or not np.all(np.isfinite(xa + ya)):
+            raise ValueError("psf_amplitude_at must be two finite 1-D arrays of one length")
+        row, col = frame.arcsec_to_pixel(jnp.asarray(xa), jnp.asarray(ya))
+        boxes = jnp.stack([jnp.round(col - 0.49999), jnp.round(row - 0.49999)], axis=-1)
     return CutoutProblem(
-        psf, blur, x, y, x_pix, y_pix, mask, windows, frame, s, int(margin), bin_first
+        psf, blur, x, y, x_pix, y_pix, mask, windows, frame, s, int(margin), bin_first, boxes
     )
 
 
@@ -203,10 +220,16 @@ def problem_for(observed, **kwargs) -> CutoutProblem:
     """:func:`make_problem` of a :class:`~jaxcab.mocks.mock.Mock` or an
     :class:`~jaxcab.observation.Observation` (its frame, cutouts, PSF, supersampling),
     padded to its ``cutout_size`` where it has one (so that the mocks of a suite, shrunk
-    cutouts or not, share one compiled likelihood); ``kwargs`` go to :func:`make_problem`."""
+    cutouts or not, share one compiled likelihood), with the PSF-variance amplitudes taken at
+    its image positions (``psf_amplitude_at``) where its PSF has a variance map; ``kwargs``
+    go to :func:`make_problem`."""
     size = getattr(observed, "cutout_size", None)
     if size is not None and "pad_to" not in kwargs:
         kwargs["pad_to"] = (int(size), int(size))
+    psf = observed.psf
+    if (isinstance(psf, PixelPSF) and psf.variance_map is not None
+            and "psf_amplitude_at" not in kwargs and hasattr(observed, "x_images")):
+        kwargs["psf_amplitude_at"] = (observed.x_images, observed.y_images)
     return make_problem(observed.frame, observed.cutouts, observed.psf,
                         observed.supersampling, **kwargs)
 
