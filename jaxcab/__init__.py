@@ -19,6 +19,7 @@ _EXPORTS: dict[str, str] = {
     # mass profiles
     **dict.fromkeys(("CompositeLens", "LensProfile", "StackedLens", "stack"), "jaxcab.mass.base"),
     **dict.fromkeys(("CurvedArcSIE", "CurvedArcSIS"), "jaxcab.mass.curved_arc"),
+    "CurvedArcTan3": "jaxcab.mass.curved_arc_tan3",
     "EPL": "jaxcab.mass.epl",
     "EllipticalMultipole": "jaxcab.mass.multipoles",
     "NFW": "jaxcab.mass.nfw",
