@@ -30,8 +30,9 @@ OLD_METHODS = {"macro": "epl_shear", "macro_multipoles": "epl_shear_multipoles"}
 #: least-squares solvers on the residual vector
 LEAST_SQUARES_SOLVERS = ("levenberg_marquardt", "dogleg", "gauss_newton")
 SOLVERS = ("bfgs", *LEAST_SQUARES_SOLVERS)
-#: the CAB deflectors (:class:`~jaxcab.fit.setups.CABModel`): SIE + MST, SIS + MST
-CAB_DEFLECTORS = ("sie", "sis")
+#: the CAB deflectors (:class:`~jaxcab.fit.setups.CABModel`): SIE + MST, SIS + MST, SIE + MST
+#: with free 2nd and 3rd tangential derivatives of lambda_tan (CurvedArcTan3)
+CAB_DEFLECTORS = ("sie", "sis", "tan3")
 #: what a calibration's CAB fits are made on (:mod:`jaxcab.campaign.calibrate`)
 CAB_IMAGES = ("noisy", "noiseless")
 

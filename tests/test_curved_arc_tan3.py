@@ -176,3 +176,91 @@ def test_bad_input(name, bad):
 def test_bad_input_zero(name):
     with pytest.raises(ValueError, match=name):
         CurvedArcTan3(**dict(_params(CASES[0]), **{name: 0.0}))
+
+
+# --- the CAB fit's "tan3" variant ---
+
+TAN = ("dtan_lambda_tan", "d2tan_lambda_tan", "d3tan_lambda_tan")
+
+
+def test_cab_model_space_and_round_trips():
+    from jaxcab.fit.setups import CABModel
+
+    sie = CABModel.from_signs([1.0] * 4, [3.0, -2.0, 4.0, -5.0], [0.8] * 4)
+    tan3 = CABModel.from_signs([1.0] * 4, [3.0, -2.0, 4.0, -5.0], [0.8] * 4, deflector="tan3")
+    sl = tan3.space.slices()
+    for name in TAN:
+        assert sl[name].stop - sl[name].start == 4, name
+    assert tan3.space.size == sie.space.size + 8
+    assert "d2tan_lambda_tan" not in sie.space.slices()
+    p_sie = {"dtan_lambda_tan": jnp.ones(4), "lambda_rad": jnp.ones(4)}
+    m, p = sie.with_deflector("tan3", p_sie)
+    assert m.deflector == "tan3" and set(TAN) <= set(p)
+    np.testing.assert_array_equal(p["dtan_lambda_tan"], 1.0)
+    np.testing.assert_array_equal(p["d2tan_lambda_tan"], 0.0)
+    back, p_back = m.with_deflector("sie", dict(p, d2tan_lambda_tan=jnp.ones(4)))
+    assert back == sie and set(p_back) == set(p_sie)
+    sis, p_sis = m.with_deflector("sis", p)
+    assert sis.deflector == "sis" and not set(TAN) & set(p_sis)
+    m2, p2 = sis.with_deflector("tan3", p_sis)
+    assert m2 == tan3 and all(np.all(p2[n] == 0.0) for n in TAN)
+
+
+def test_cab_tan3_lens_equals_sie_at_zero():
+    from jaxcab.fit.fisher import cab_scaling_direction
+    from jaxcab.fit.setups import CABModel
+
+    lam_tan = np.array([3.0, -2.0, 4.0, -5.0])
+    sie = CABModel.from_signs([1.1] * 4, lam_tan, [0.8, 0.8, -0.7, 0.9], (0.05, -0.02))
+    p0 = dict(ps_x=jnp.array([1.0, -1.1, 0.2, -0.1]), ps_y=jnp.array([0.1, 0.0, 1.2, -1.0]),
+              lambda_rad=jnp.full(4, 1.1), lambda_tan=jnp.asarray(lam_tan),
+              s_tan=jnp.array([0.8, 0.8, -0.7, 0.9]), phi_tan=jnp.array([1.6, -1.5, 3.1, 0.1]),
+              dtan_lambda_tan=jnp.array([0.5, -0.3, 0.2, 0.0]))
+    tan3, p3 = sie.with_deflector("tan3", p0)
+    x = p0["ps_x"][:, None] + jnp.linspace(-0.3, 0.3, 5)
+    y = p0["ps_y"][:, None] - jnp.linspace(-0.2, 0.25, 5)
+    (a_sie, a_tan3) = (jax.vmap(lambda lens, a, b: jnp.stack(lens.deflection(a, b)))(
+        m.lens(p).lens, x, y) for m, p in ((sie, p0), (tan3, p3)))
+    np.testing.assert_allclose(np.asarray(a_tan3), np.asarray(a_sie), rtol=0, atol=1e-14)
+    p3 = dict(p3, d2tan_lambda_tan=jnp.full(4, 0.3), d3tan_lambda_tan=jnp.full(4, -0.2))
+    a_x = jax.vmap(lambda lens, a, b: jnp.stack(lens.deflection(a, b)))(tan3.lens(p3).lens, x, y)
+    assert not np.allclose(np.asarray(a_x), np.asarray(a_sie))
+    # the source-plane scaling moves the new derivatives like lambda_tan: exact invariance
+    c = 1.3
+    scaled = dict(p3, **{n: c * p3[n] for n in ("lambda_rad", "lambda_tan", *TAN)})
+    a_c = jax.vmap(lambda lens, a, b: jnp.stack(lens.deflection(a, b)))(
+        tan3.lens(scaled).lens, x, y)
+    beta = [np.asarray(jnp.stack([x, y], axis=1) - a - sie.quasar_source[:, None])
+            for a in (a_x, a_c)]
+    np.testing.assert_allclose(c * beta[1], beta[0], rtol=0, atol=1e-13)
+    t = cab_scaling_direction(tan3, {**p3, "R_sersic": 0.1, "beta_shapelets": 0.05,
+                                     "source_center": jnp.zeros(2)})
+    sl = tan3.space.slices()
+    np.testing.assert_array_equal(t[sl["d2tan_lambda_tan"]], 0.3)
+    np.testing.assert_array_equal(t[sl["d3tan_lambda_tan"]], -0.2)
+
+
+@pytest.mark.slow
+def test_fit_cab_tan3_smoke(mock):
+    from jaxcab.fit import fit_cab
+
+    r = fit_cab(mock, images=mock.data[None], max_steps=5, cab="tan3")
+    assert r.model.deflector == "tan3"
+    assert np.all(np.isfinite(r.per_realization))
+    for name in TAN:
+        assert np.all(np.isfinite(r.params[name])), name
+
+
+def test_tan3_accepted_by_campaign_specs():
+    from jaxcab.campaign import parse_spec
+    from jaxcab.campaign.calibrate import calibration_spec
+
+    spec = parse_spec(calibration_spec("baseline", 2, 0, cab="tan3"))
+    assert spec.tasks[0].fit["cab_deflector"] == "tan3"
+
+
+def test_no_lenstronomy_export():
+    from jaxcab.io.lenstronomy import lens_to_lenstronomy
+
+    with pytest.raises(ValueError, match="CurvedArcTan3 has no lenstronomy profile"):
+        lens_to_lenstronomy(CurvedArcTan3(**_params(CASES[0], d2=0.9)))

@@ -281,8 +281,8 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     Sérsic hosts, ``p_min`` the lensing information P_min of the draw, Appendix C) observed
     with ``cutout_size`` (pixels), ``pixel_scale`` (arcsec; the frame keeps 10" a side),
     ``psf_sigma`` (arcsec), ``supersampling``, hosts scaled in size by ``source_size_scale``;
-    each fitted once by the CAB deflector ``cab``
-    (``"sie"`` | ``"sis"``) from the true CAB quantities with ``solver`` and ``max_steps``,
+    each fitted once by the CAB deflector ``cab`` (``"sie"`` | ``"sis"`` | ``"tan3"``)
+    from the true CAB quantities with ``solver`` and ``max_steps``,
     then ``polish`` (a least-squares method, or ``"none"``) where that stopped with a large
     gradient (:class:`~jaxcab.fit.optimise.BFGSOptions`), certified (``certify``).
     ``images``: ``"noisy"`` (one noise realisation) or

@@ -75,7 +75,7 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     cab_n_max=5,            # the CAB source's shapelet order (the paper's 5)
     cab_cutout_size=0,      # the CAB's default cutout side in pixels (0: the mock's cutouts;
                             # else remade around the true images, jaxcab.fit.with_cutout_size)
-    cab_deflector="sie",    # "sie" (SIE + MST) | "sis" (SIS + MST, dtan lambda_tan = 0)
+    cab_deflector="sie",    # "sie" (SIE + MST) | "sis" (SIS + MST, dtan lambda_tan = 0) | "tan3"
     certify=False,          # certify each CAB fit (gradient, Hessian: jaxcab.fit.certify)
     solver="bfgs",          # "bfgs" | "levenberg_marquardt" | "dogleg" (jaxcab.fit.optimise)
     polish="none",          # "none" | a least-squares method run where the solver stopped

@@ -81,10 +81,12 @@ def fit_cab(
     the result counts them. ``n_max``: the source's shapelet order, None for the start's (the
     macromodel fit's, else the paper's 5; a higher order is one of the variants of
     :func:`~jaxcab.fit.checks.robustness.cab_robustness_check`). ``cab``: the CAB deflector,
-    ``"sie"`` (SIE + MST, paper Eq. CAB_SIE+MST) or ``"sis"`` (SIS + MST: dtan_lambda_tan =
-    0); None (default): the init's (a ``(CABModel, params)`` start keeps its own, any other
-    start is ``"sie"``). ``certify``: certify each realisation's best fit
-    (:func:`~jaxcab.fit.certify.certify`: gradient and Hessian, 2 n gradient calls each);
+    ``"sie"`` (SIE + MST, paper Eq. CAB_SIE+MST), ``"sis"`` (SIS + MST: dtan_lambda_tan =
+    0) or ``"tan3"`` (SIE + MST with free 2nd and 3rd tangential derivatives of lambda_tan,
+    :class:`~jaxcab.mass.curved_arc_tan3.CurvedArcTan3`); None (default): the init's (a
+    ``(CABModel, params)`` start keeps its own, any other start is ``"sie"``). ``certify``:
+    certify each realisation's best fit (:func:`~jaxcab.fit.certify.certify`: gradient and
+    Hessian, 2 n gradient calls each);
     ``converged`` then also needs a positive-definite Hessian. Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise` (``solver=``, or the fields of
     :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``). ``TypeError``

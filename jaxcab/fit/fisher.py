@@ -54,7 +54,8 @@ lens at the point-source positions. Flux-ratio order: :data:`jaxcab.stats.PAIRS`
 
 The CAB scaling gauge. The CAB set-up (paper Eq. CAB_SIE+MST, with ``alpha0_k = theta_k -
 beta_q``) is exactly invariant under a source-plane scaling about ``beta_q``: every stretch
-``lambda_rad``, ``lambda_tan`` and ``dtan_lambda_tan`` times ``c``, the source's
+``lambda_rad``, ``lambda_tan`` and its tangential derivatives ``dtan_lambda_tan`` (and
+``d2tan_lambda_tan``, ``d3tan_lambda_tan`` with ``"tan3"``) times ``c``, the source's
 ``R_sersic``, ``beta_shapelets`` and ``source_center - beta_q`` divided by ``c`` (a mass-sheet
 transformation of the local model) leave every pixel unchanged, and also every flux ratio
 (``G t = 0`` for its tangent ``t``). So the CAB Fisher matrix is exactly singular along ``t``
@@ -335,7 +336,8 @@ def cab_scaling_direction(setup: CABModel, params) -> np.ndarray:
     space = setup.space
     sl = space.slices()
     t = np.zeros(space.size)
-    for name in ("lambda_rad", "lambda_tan", "dtan_lambda_tan"):
+    for name in ("lambda_rad", "lambda_tan", "dtan_lambda_tan", "d2tan_lambda_tan",
+                 "d3tan_lambda_tan"):
         if name in sl:
             t[sl[name]] = np.asarray(params[name])
     for name in ("R_sersic", "beta_shapelets"):

@@ -7,7 +7,9 @@
   belongs to cutout k), theta0 anchored at the fitted quasar image positions (the point-source
   positions), per-cutout stretches, curvature, direction and dtan_lambda_tan; one shared
   source as above. ``deflector="sis"``: :class:`~jaxcab.mass.curved_arc.CurvedArcSIS`
-  (dtan_lambda_tan = 0, not a parameter).
+  (dtan_lambda_tan = 0, not a parameter); ``deflector="tan3"``:
+  :class:`~jaxcab.mass.curved_arc_tan3.CurvedArcTan3` (also ``d2tan_lambda_tan``,
+  ``d3tan_lambda_tan``).
 
 CAB shift alpha0 (a choice): alpha0_k = theta_k - beta_q with a *fixed* quasar
 source position beta_q (``CABModel.quasar_source``). Then every quasar image maps exactly to
@@ -24,7 +26,9 @@ Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms
   multipoles ``multipole_1``, ``multipole_3``, ``multipole_4`` (a_m cos m phi_m,
   a_m sin m phi_m; phi_m from the ellipse's major axis);
 - lens (CAB), arrays of 4: ``lambda_rad``, ``lambda_tan``, ``s_tan`` (signed, the sign of the
-  initial value kept, log |.| fitted), ``phi_tan`` (rad), ``dtan_lambda_tan`` (1/arcsec);
+  initial value kept, log |.| fitted), ``phi_tan`` (rad), ``dtan_lambda_tan`` (1/arcsec;
+  not with ``"sis"``), ``d2tan_lambda_tan`` (1/arcsec²), ``d3tan_lambda_tan`` (1/arcsec³)
+  (only with ``"tan3"``);
 - source: ``source_center`` (x, y), ``R_sersic`` (arcsec, log), ``n_sersic`` (in (0.5, 8)),
   ``e_source`` (e1, e2), ``beta_shapelets`` (arcsec, log);
 - quasar images: ``ps_x``, ``ps_y`` (arcsec, arrays of 4; amplitudes are solved linearly);
@@ -75,6 +79,7 @@ from jaxcab.light.shapelets import Shapelets
 from jaxcab.likelihood.lens_light import SourceAndLensLight
 from jaxcab.likelihood.problem import PerCutout
 from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
+from jaxcab.mass.curved_arc_tan3 import CurvedArcTan3
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.shear import Shear
@@ -407,6 +412,14 @@ def _as_float_array(v) -> Array:
     return jnp.asarray(v, jnp.float64)
 
 
+#: the tangential derivatives of lambda_tan that each CAB deflector fits
+_TAN_DERIVATIVES = {
+    "sis": (),
+    "sie": ("dtan_lambda_tan",),
+    "tan3": ("dtan_lambda_tan", "d2tan_lambda_tan", "d3tan_lambda_tan"),
+}
+
+
 class CABModel(AbstractSetup):
     """Four (``n_images``) :class:`~jaxcab.mass.curved_arc.CurvedArcSIE`, one per cutout, with
     theta0 at the point-source positions and ``alpha0_k = theta_k - quasar_source`` (see the
@@ -415,7 +428,9 @@ class CABModel(AbstractSetup):
     The signs of ``lambda_rad``, ``lambda_tan``, ``s_tan`` (arrays ``(n_images,)`` of +-1,
     fixed by the initial guess: the fit works on log |.|) and ``quasar_source`` (beta_q,
     arcsec, ``(2,)``) are arrays, traced: a fit of another lens with the same shapes reuses
-    the compiled code. Static: ``n_max``, ``n_lens_light``. Build it with
+    the compiled code. Static: ``n_max``, ``n_lens_light``, ``deflector``
+    (:data:`~jaxcab.vocabulary.CAB_DEFLECTORS`: ``"sie"``, ``"sis"``: CurvedArcSIS,
+    ``"tan3"``: :class:`~jaxcab.mass.curved_arc_tan3.CurvedArcTan3`). Build it with
     :func:`cab_model_from_lens` or :meth:`from_signs`.
     """
 
@@ -457,13 +472,17 @@ class CABModel(AbstractSetup):
 
     def with_deflector(self, deflector: str, params: Params) -> tuple[CABModel, Params]:
         """This set-up with another CAB deflector (:data:`CAB_DEFLECTORS`) and ``params``
-        adapted: ``"sis"`` drops ``dtan_lambda_tan``, ``"sie"`` adds it as 0 if absent."""
+        adapted: the parameters the new deflector lacks are dropped (``"sis"``: the three
+        tangential derivatives, ``"sie"``: ``d2tan_lambda_tan``, ``d3tan_lambda_tan``), those
+        it adds are set to 0 if absent."""
         model = dataclasses.replace(self, deflector=deflector)
         params = dict(params)
-        if deflector == "sis":
-            params.pop("dtan_lambda_tan", None)
-        else:
-            params.setdefault("dtan_lambda_tan", jnp.zeros(self.n_images))
+        kept = _TAN_DERIVATIVES[deflector]
+        for name in _TAN_DERIVATIVES["tan3"]:
+            if name in kept:
+                params.setdefault(name, jnp.zeros(self.n_images))
+            else:
+                params.pop(name, None)
         return model, params
 
     @property
@@ -478,9 +497,9 @@ class CABModel(AbstractSetup):
                   lambda_tan=SignedLog(self.sign_lambda_tan), s_tan=SignedLog(self.sign_s_tan),
                   phi_tan=Identity())
         arc = ("lambda_rad", "lambda_tan", "s_tan", "phi_tan")
-        if self.deflector == "sie":
-            tr["dtan_lambda_tan"] = Identity()
-            arc = (*arc, "dtan_lambda_tan")
+        for name in _TAN_DERIVATIVES[self.deflector]:
+            tr[name] = Identity()
+            arc = (*arc, name)
         for name in arc:
             shapes[name] = (n,)
         ll_tr, ll_shapes = _lens_light_transforms(self.n_lens_light)
@@ -508,6 +527,9 @@ class CABModel(AbstractSetup):
         shift = (x0 - self.quasar_source[0], y0 - self.quasar_source[1])
         if self.deflector == "sis":
             return PerCutout(CurvedArcSIS(*arc, *shift))
+        if self.deflector == "tan3":
+            tan = (params[name] for name in _TAN_DERIVATIVES["tan3"])
+            return PerCutout(CurvedArcTan3(*arc, *tan, *shift))
         return PerCutout(CurvedArcSIE(*arc, params["dtan_lambda_tan"], *shift))
 
     def magnifications(self, params: Params) -> Float[Array, " n_images"]:

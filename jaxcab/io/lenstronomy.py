@@ -65,6 +65,7 @@ from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
 from jaxcab.mass.base import CompositeLens, LensProfile, StackedLens
 from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
+from jaxcab.mass.curved_arc_tan3 import CurvedArcTan3
 from jaxcab.mass.epl import EPL
 from jaxcab.mass.multipoles import EllipticalMultipole
 from jaxcab.mass.nfw import NFW
@@ -367,6 +368,9 @@ def _lens_to_entries(p: LensProfile, approximate_multipoles: bool) -> list[tuple
         ]
     if isinstance(p, CurvedArcSIS | CurvedArcSIE):
         return _arc_entries(p)
+    if isinstance(p, CurvedArcTan3):
+        raise ValueError("CurvedArcTan3 has no lenstronomy profile (lenstronomy's curved arcs "
+                         "have no 2nd or 3rd tangential derivative of lambda_tan)")
     raise ValueError(
         f"cannot export {type(p).__name__} to lenstronomy; supported jaxcab lenses: EPL, SIE, "
         "SIS, Shear, ConvergenceSheet, EllipticalMultipole, NFW, CurvedArcSIS, CurvedArcSIE "
