@@ -49,6 +49,12 @@ ROWS = [
                                     psf_sigma=0.12), 30),
     ("c2.5-multipoles-pix25", dict(**NO_POLISH, case="multipoles_physical", cutout_size=100,
                                    pixel_scale=0.025), 10),
+    # beyond the paper (issue 18): the CAB with free 2nd and 3rd tangential derivatives of
+    # lambda_tan (CurvedArcTan3) on the mocks of the SIE + MST rows (same seeds: paired)
+    ("c2.0-baseline-noiseless-pmin700-tan3", dict(**NOISELESS, case="baseline", cab="tan3"),
+     100),
+    ("c2.5-multipoles-noiseless-pmin700-tan3", dict(**NOISELESS, case="multipoles_physical",
+                                                    cutout_size=50, cab="tan3"), 30),
     # the 25 mas row without noise (2.5" = 100 px cutouts: 4x the pixels of the 50 mas row)
     ("c2.5-multipoles-pix25-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical",
                                                      cutout_size=100, pixel_scale=0.025), 30),
