@@ -15,7 +15,9 @@ For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_qua
    resamplings (the paper's 30), Sigma_stat from the Laplace covariance, Sigma_sys from
    jaxcab's default calibration (``jaxcab.stats.DEFAULT_SIGMA_S``: baseline mocks at 50 mas
    pixels and an 80 mas PSF, *not* calibrated for these HST data: say so beside the result);
-4. per lens ``<out>/<lens>/``: ``summary.json`` (every number below), ``cutouts.png`` (data,
+4. per lens ``<out>/<lens>/``: ``summary.json`` (every number below, and the CAB's departure
+   from the macromodel, which the resampled data sets are built on: the CAB's own error on
+   this lens), ``cutouts.png`` (data,
    model, normalised residuals per cutout, macromodel and CAB), the fits (``macro.npz``,
    ``cab.npz``); for all lenses ``table.md`` and ``ratios.png`` (predicted vs measured).
 
@@ -179,6 +181,11 @@ def summarise(q, macro, cab, maps: list[tuple[str, dict]], times: dict, args) ->
             "chi2_red_on_data": cm["chi2"] / cm["n_pixels"],
             "realization_shown": shown_realization(cab),
             "median_loss": float(np.median(cab.losses[np.arange(ok.size), cab.best])),
+            # the resampled data sets are the macromodel's image plus resampled noise, so
+            # this is the CAB's error on a lens whose truth is that macromodel
+            "minus_macro": (np.asarray(cab.log_flux_ratios)
+                            - np.asarray(macro.log_flux_ratios)).tolist(),
+            "spread": np.std(np.asarray(cab.per_realization)[ok], axis=0).tolist(),
         }
     for name in ("macro", "cab"):
         if name not in out or out[name]["sigma"] is None:
@@ -264,6 +271,16 @@ def table(summaries: list[dict]) -> str:
                 else:
                     row += ["-", "-"]
             lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "CAB - macro (the CAB's error on the macromodel's own image: the data sets are "
+              "its model plus resampled noise) and the spread (std) of the converged "
+              "realisations:", "", "| lens | " + " | ".join(PAIR_LABELS) + " |",
+              "|---|" + "---|" * 6]
+    for s in summaries:
+        c = s.get("cab")
+        if c and "minus_macro" in c:
+            lines.append(f"| {s['lens']} | " + " | ".join(
+                f"{d:+.2f} ({sd:.2f})" for d, sd in zip(c["minus_macro"], c["spread"],
+                                                       strict=True)) + " |")
     lines += ["", "| lens | wall macro / CAB (s) | macro chi2_red | converged, grad | theta_E "
               "(start) | gamma (start) | gamma_ext (start) | CAB converged (certified) | "
               "CAB chi2_red on the data |", "|---|---|---|---|---|---|---|---|---|"]
