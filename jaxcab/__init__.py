@@ -52,7 +52,8 @@ _EXPORTS: dict[str, str] = {
     **dict.fromkeys(("Mock", "make_mock"), "jaxcab.mocks"),
     **dict.fromkeys(("Observation", "make_observation"), "jaxcab.observation"),
     # the fits and their results
-    **dict.fromkeys(("CABResult", "FitResult", "fit_cab", "fit_macromodel"), "jaxcab.fit"),
+    **dict.fromkeys(("CABResult", "FitResult", "Prediction", "fit_cab", "fit_macromodel",
+                     "predict_flux_ratios"), "jaxcab.fit"),
     **dict.fromkeys(("Forecast", "fisher_forecast"), "jaxcab.fit.fisher"),
     **dict.fromkeys(("NUTSOptions", "Posterior", "sample_posterior"), "jaxcab.fit.sample"),
     # the CAB's own systematic error (a campaign of high-SNR mocks)

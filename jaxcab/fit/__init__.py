@@ -8,6 +8,7 @@ forecasts and checks. The user API is exported here; the modules:
 - ``optimise``: :class:`Objective`, :class:`BFGSOptions`, :func:`minimise` (whitened,
   multi-start BFGS, vmapped over realisations); ``global_search``: starts from the images;
 - ``macro``: :func:`fit_macromodel`; ``cab``: :func:`fit_cab`; ``results``: the result types;
+- ``predict``: :func:`predict_flux_ratios`, the whole chain from an image (no truth);
 - ``sample``: NUTS (:class:`NUTSOptions`, :func:`sample_posterior`); ``uncertainty``: the
   budgets; ``fisher``: :func:`fisher_forecast`; ``forecast_scan``: forecasts over a grid;
   ``resample``: residual resampling for real data; ``storage``: fit files; ``arviz``: ArviZ
@@ -33,6 +34,7 @@ from jaxcab.fit.far_side import far_side_mask
 from jaxcab.fit.fisher import Forecast, fisher_forecast
 from jaxcab.fit.macro import fit_macromodel
 from jaxcab.fit.optimise import BFGSOptions, Objective, minimise
+from jaxcab.fit.predict import Prediction, predict_flux_ratios
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
 from jaxcab.fit.sample import NUTSOptions, Posterior, sample_posterior
 from jaxcab.fit.setups import (
@@ -62,10 +64,12 @@ __all__ = [
     "AbstractSetup", "BFGSOptions", "CABModel", "CABResult", "CutoutCheck", "Ellipticity",
     "FitInputs", "FitResult", "Forecast", "Identity", "Interval", "MacroModel",
     "NUTSOptions", "NotConvergedError", "Objective", "ParameterSpace", "Positive", "Posterior",
+    "Prediction",
     "RobustnessCheck", "SignedLog", "SourceOrderBIC", "Transform", "amplitude_angle",
     "cab_cutout_check", "cab_init", "cab_magnifications", "cab_model_from_lens",
     "cab_robustness_check", "components", "ellipticity_from_q_phi", "far_side_mask",
     "fisher_forecast", "fit_cab", "fit_inputs", "fit_macromodel", "macro_params", "minimise",
+    "predict_flux_ratios",
     "q_phi_from_ellipticity", "robust_covariance", "sample_posterior", "source_order_bic",
     "source_params", "with_cutout_size",
 ]
