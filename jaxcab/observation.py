@@ -56,7 +56,7 @@ from jaxcab._checks import is_int
 from jaxcab.imaging.cutouts import Cutout, make_cutouts, validate_cutouts
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel
-from jaxcab.imaging.pixel_psf import PixelPSF
+from jaxcab.imaging.pixel_psf import PixelPSF, amplitude_box, has_psf_variance_map
 from jaxcab.imaging.psf import GaussianPSF
 
 #: Default minimal separation of two automatically found quasar images (arcsec).
@@ -203,11 +203,11 @@ def _check_variance_boxes(frame, psf, cutouts, x, y) -> None:
     """With a PSF variance map the likelihood estimates each image's amplitude from the
     5 x 5 data pixels at (round(col - 0.49999), round(row - 0.49999)), lenstronomy's box
     (:mod:`jaxcab.likelihood.imaging`): that box must lie in the image's cutout."""
-    if not (isinstance(psf, PixelPSF) and psf.variance_map is not None):
+    if not has_psf_variance_map(psf):
         return
-    i, j = (np.asarray(v) for v in frame.arcsec_to_pixel(x, y))
+    cols, rows = (np.asarray(v) for v in amplitude_box(frame, x, y))
     for k, c in enumerate(cutouts):
-        r, q = int(np.round(i[k] - 0.49999)), int(np.round(j[k] - 0.49999))
+        r, q = int(rows[k]), int(cols[k])
         if not (c.contains_pixel(r - 2, q - 2) and c.contains_pixel(r + 2, q + 2)):
             raise ValueError(
                 f"quasar image {k}: the 5x5 pixel box (rows {r - 2}..{r + 2}, columns "

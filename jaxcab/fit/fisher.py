@@ -93,9 +93,8 @@ from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.results import CABResult, FitResult, method_of
 from jaxcab.fit.setups import CABModel, MacroModel, macro_params, with_lens_light
 from jaxcab.fit.transforms import ParameterSpace
-from jaxcab.imaging.noise import variance
 from jaxcab.likelihood.design import design_matrix, render_cutouts, with_amplitudes
-from jaxcab.likelihood.imaging import has_psf_variance_map, log_likelihood, psf_variance
+from jaxcab.likelihood.imaging import likelihood_variance, log_likelihood
 from jaxcab.likelihood.positions import ImagePositions, image_position_residuals
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
 from jaxcab.mocks.mock import Mock
@@ -308,12 +307,7 @@ def fisher_information(
     jac = jax.jacfwd(pixels)(v)
     cols = design_matrix(problem, lens, src, ps).reshape(amps.shape[0], -1).T
     mask = jnp.ravel(problem.mask)
-    if data.fixed_variance is None:
-        var = variance(m, data.noise)
-    else:
-        var = jnp.ravel(data.fixed_variance)
-    if has_psf_variance_map(problem) and ps is not None:
-        var = var + jnp.ravel(psf_variance(problem, data.data, ps))
+    var = jnp.ravel(likelihood_variance(problem, data, m.reshape(problem.shape), ps))
     w = jnp.where(mask, 1.0 / jnp.where(mask, var, 1.0), 0.0)
     a = jnp.concatenate([jac, cols], axis=1)
     full = a.T @ (a * w[:, None])

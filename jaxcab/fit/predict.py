@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxcab._checks import is_int
 from jaxcab.fit.cab import fit_cab
 from jaxcab.fit.macro import fit_macromodel
 from jaxcab.fit.results import CABResult, FitResult
@@ -101,7 +102,7 @@ def predict_flux_ratios(
     cab_from = macromodels[0] if cab_from is None else cab_from
     if cab_from not in macromodels:
         raise ValueError(f"cab_from={cab_from!r} is not among the macromodels {macromodels}")
-    if not isinstance(n_realizations, int) or n_realizations < 0:
+    if not is_int(n_realizations) or n_realizations < 0:
         raise ValueError(f"n_realizations must be an integer >= 0, got {n_realizations!r}")
     say = log or (lambda _line: None)
     folder = None if out is None else Path(out)

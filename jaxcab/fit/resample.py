@@ -34,8 +34,8 @@ import numpy as np
 from jaxtyping import PRNGKeyArray
 
 from jaxcab._checks import is_int
-from jaxcab.imaging.noise import resample_residuals, variance
-from jaxcab.likelihood.imaging import has_psf_variance_map, log_likelihood, psf_variance
+from jaxcab.imaging.noise import resample_residuals
+from jaxcab.likelihood.imaging import likelihood_variance, log_likelihood
 from jaxcab.likelihood.problem import CutoutData, CutoutProblem
 
 #: Largest reduced chi² of a fit whose residuals are resampled as noise.
@@ -82,12 +82,7 @@ def residual_realizations(
             f"the fit's reduced chi² is {chi2_red:.3g} > {max_chi2_reduced}: its residuals are "
             "not noise; improve the fit (or raise max_chi2_reduced) before resampling them"
         )
-    if data.fixed_variance is None:
-        var = np.asarray(variance(model, data.noise))
-    else:
-        var = np.asarray(data.fixed_variance)
-    if has_psf_variance_map(problem) and built[2] is not None:
-        var = var + np.asarray(psf_variance(problem, data.data, built[2]))
+    var = np.asarray(likelihood_variance(problem, data, jnp.asarray(model), built[2]))
     sigma = np.where(mask, np.sqrt(var), 1.0)
     residuals = np.where(mask, np.asarray(data.data) - model, 0.0)
     draws = np.asarray(resample_residuals(key, residuals, sigma, int(n), mask=mask))

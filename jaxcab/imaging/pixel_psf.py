@@ -313,9 +313,23 @@ def point_source_image(
     return jnp.tensordot(amp, point_source_basis(psf, grid, x, y), axes=1)
 
 
+def has_psf_variance_map(psf) -> bool:
+    """Whether ``psf`` is a PixelPSF with a variance map (the likelihood's PSF-model term)."""
+    return isinstance(psf, PixelPSF) and psf.variance_map is not None
+
+
+def amplitude_box(frame: PixelGrid, x, y) -> tuple[Array, Array]:
+    """``(column, row)`` of the 5 x 5 data box of lenstronomy 1.14.2's ``estimate_amp`` for
+    point sources at ``(x, y)`` (arcsec): ``round(col - 0.49999)``, ``round(row - 0.49999)``."""
+    row, col = frame.arcsec_to_pixel(x, y)
+    return jnp.round(col - 0.49999), jnp.round(row - 0.49999)
+
+
 __all__ = [
     "PixelBlur",
     "PixelPSF",
+    "amplitude_box",
+    "has_psf_variance_map",
     "pixel_blur_operator",
     "point_source_basis",
     "point_source_basis_xy",

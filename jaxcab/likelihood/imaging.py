@@ -48,7 +48,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxcab.imaging.noise import variance
-from jaxcab.imaging.pixel_psf import PixelPSF, variance_map_basis_xy
+from jaxcab.imaging.pixel_psf import amplitude_box, has_psf_variance_map, variance_map_basis_xy
 from jaxcab.light.base import LightProfile
 from jaxcab.light.point_source import PointSources
 from jaxcab.likelihood.design import Lens, design_matrix
@@ -108,9 +108,8 @@ def psf_variance_amplitudes(
     gradient. Counts the cutout pixels of each 5 x 5 box, centred at the point sources, or at
     ``problem.amp_boxes`` where the problem fixes them."""
     if problem.amp_boxes is None:
-        i, j = problem.frame.arcsec_to_pixel(point_sources.x, point_sources.y)
-        xi = jnp.round(jax.lax.stop_gradient(j) - 0.49999)
-        yi = jnp.round(jax.lax.stop_gradient(i) - 0.49999)
+        xi, yi = amplitude_box(problem.frame, jax.lax.stop_gradient(point_sources.x),
+                               jax.lax.stop_gradient(point_sources.y))
     else:
         if problem.amp_boxes.shape[0] != jnp.size(point_sources.x):
             raise ValueError(f"the problem fixes {problem.amp_boxes.shape[0]} PSF-variance "
@@ -140,7 +139,7 @@ def psf_variance(
     ``psf.variance_map`` times the amplitude² of :func:`psf_variance_amplitudes`, centred on
     each point source; 0 on padded pixels. Needs a PixelPSF with a variance map."""
     psf = problem.psf
-    if not isinstance(psf, PixelPSF) or psf.variance_map is None:
+    if not has_psf_variance_map(psf):
         raise ValueError("psf_variance needs a PixelPSF with a variance_map")
     amp2 = psf_variance_amplitudes(problem, data, point_sources) ** 2
     u, v = problem.frame.to_aligned(point_sources.x, point_sources.y)
@@ -152,9 +151,16 @@ def psf_variance(
     return jnp.where(problem.mask, jnp.einsum("p,cphw->chw", amp2, maps), 0.0)
 
 
-def has_psf_variance_map(problem: CutoutProblem) -> bool:
-    """Whether the likelihood adds the PSF-model variance (a PixelPSF with a variance map)."""
-    return isinstance(problem.psf, PixelPSF) and problem.psf.variance_map is not None
+def likelihood_variance(problem: CutoutProblem, data: CutoutData,
+                        model: Float[Array, "n_cut H W"],
+                        point_sources: PointSources | None) -> Float[Array, "n_cut H W"]:
+    """The variance of the likelihood for one data set (not a batch) and its solved
+    ``model``: ``C_D_model`` (or the fixed noise map's), plus the PSF-model variance where
+    the PSF has a variance map (module docstring, items 3 and 5)."""
+    var = variance(model, data.noise) if data.fixed_variance is None else data.fixed_variance
+    if has_psf_variance_map(problem.psf) and point_sources is not None:
+        var = var + psf_variance(problem, data.data, point_sources)
+    return var
 
 
 def _solve_one(columns, mask, noise, shape, d, var_solve, var_fixed, opts, marginalize,
@@ -212,7 +218,7 @@ def log_likelihood(
     mask = problem.mask.ravel()
     opts = dict(ridge=ridge, degenerate_tol=degenerate_tol)
 
-    use_e = has_psf_variance_map(problem) and point_sources is not None
+    use_e = has_psf_variance_map(problem.psf) and point_sources is not None
 
     def one(d, var_solve, var_fixed):
         extra = psf_variance(problem, d, point_sources) if use_e else None

@@ -47,7 +47,13 @@ from jaxcab.imaging.cutouts import (
 )
 from jaxcab.imaging.grid import PixelGrid
 from jaxcab.imaging.noise import NoiseModel, validate_data, variance
-from jaxcab.imaging.pixel_psf import PixelBlur, PixelPSF, pixel_blur_operator
+from jaxcab.imaging.pixel_psf import (
+    PixelBlur,
+    PixelPSF,
+    amplitude_box,
+    has_psf_variance_map,
+    pixel_blur_operator,
+)
 from jaxcab.imaging.psf import GaussianPSF, SeparableBlur, blur_operator, required_margin
 from jaxcab.mass.base import LensProfile
 
@@ -186,13 +192,12 @@ def make_problem(
     windows = jnp.asarray([(c.row0, c.col0, c.ny, c.nx) for c in cutouts], dtype=jnp.int32)
     boxes = None
     if psf_amplitude_at is not None:
-        if not (isinstance(psf, PixelPSF) and psf.variance_map is not None):
+        if not has_psf_variance_map(psf):
             raise ValueError("psf_amplitude_at needs a PixelPSF with a variance_map")
         xa, ya = (np.atleast_1d(np.asarray(v, dtype=float)) for v in psf_amplitude_at)
         if xa.shape != ya.shape or xa.ndim != 1 or not np.all(np.isfinite(xa + ya)):
             raise ValueError("psf_amplitude_at must be two finite 1-D arrays of one length")
-        row, col = frame.arcsec_to_pixel(jnp.asarray(xa), jnp.asarray(ya))
-        boxes = jnp.stack([jnp.round(col - 0.49999), jnp.round(row - 0.49999)], axis=-1)
+        boxes = jnp.stack(amplitude_box(frame, jnp.asarray(xa), jnp.asarray(ya)), axis=-1)
     return CutoutProblem(
         psf, blur, x, y, x_pix, y_pix, mask, windows, frame, s, int(margin), bin_first, boxes
     )
@@ -226,9 +231,8 @@ def problem_for(observed, **kwargs) -> CutoutProblem:
     size = getattr(observed, "cutout_size", None)
     if size is not None and "pad_to" not in kwargs:
         kwargs["pad_to"] = (int(size), int(size))
-    psf = observed.psf
-    if (isinstance(psf, PixelPSF) and psf.variance_map is not None
-            and "psf_amplitude_at" not in kwargs and hasattr(observed, "x_images")):
+    if (has_psf_variance_map(observed.psf) and "psf_amplitude_at" not in kwargs
+            and hasattr(observed, "x_images")):
         kwargs["psf_amplitude_at"] = (observed.x_images, observed.y_images)
     return make_problem(observed.frame, observed.cutouts, observed.psf,
                         observed.supersampling, **kwargs)
