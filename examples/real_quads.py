@@ -7,7 +7,9 @@ For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_qua
 2. the macromodel from the data: EPL + shear + multipoles m = 1, 3, 4 (``--model``), the
    published model's lens light (one Sérsic, plus ``--lens-light N`` extra concentric ones),
    PSJ1606's satellite SIS with its light tied to it, the published run's priors (slope,
-   axis ratio, multipoles, satellite), a 5 mas image-position term; started from the
+   axis ratio, multipoles, satellite), a 5 mas image-position term, with ``--sky`` a flat
+   sky level (one linear amplitude); certified at its end (whitened gradient and Hessian
+   eigenvalues, ``jaxcab.fit.certify``); started from the
    published model's *start* values (``--init published``: its initial guess, not its
    result) or from the image positions alone (``--init generic``: the global search); its
    Laplace sigma (half-width of the central 50%);
@@ -28,7 +30,7 @@ exists with ``--cab`` realisations is not refitted, and a finished macromodel
 
 Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--out DIR] [--cab 30]
 [--init published|generic] [--model epl_shear_multipoles] [--lens-light 0] [--max-steps 500]
-[--starts 3] [--polish] [--force]``.
+[--starts 3] [--polish] [--sky] [--force]``.
 """
 
 from __future__ import annotations
@@ -68,12 +70,16 @@ def cutout_maps(obs, result, params=None) -> dict:
     inp = jaxcab.fit.fit_inputs(obs)
     params = result.params if params is None else params
     p = {k: jnp.asarray(v) for k, v in params.items()}
-    res = log_likelihood(inp.problem, inp.data, *result.model.build(p))
+    lens, light, ps = result.model.build(p)
+    res = log_likelihood(inp.problem, inp.data, lens, light, ps)
     mask = np.asarray(inp.problem.mask).reshape(np.shape(res.model))
+    # the sky is the last unlensed amplitude (before the point sources), per arcsec²
+    sky = (float(res.amplitudes[light.n_linear - 1]) * obs.frame.pixel_area
+           if result.model.sky else None)
     return {"data": np.where(mask, np.asarray(inp.data.data).reshape(mask.shape), np.nan),
             "model": np.where(mask, np.asarray(res.model), np.nan),
             "residual": np.where(mask, np.asarray(res.residuals), np.nan),
-            "chi2": float(res.chi2), "n_pixels": int(res.n_pixels)}
+            "chi2": float(res.chi2), "n_pixels": int(res.n_pixels), "sky_per_pixel": sky}
 
 
 def fit_lens(q, args, folder: Path) -> tuple[dict, object, object]:
@@ -123,11 +129,17 @@ def _fit_macro(q, args):
     macro = jaxcab.fit_macromodel(
         q.observation, args.model, init=init, lens_light=comps, satellite=q.satellite(),
         priors=q.priors(multipoles=multipoles), sigma_astro=SIGMA_ASTRO,
-        n_starts=args.starts, max_steps=args.max_steps, polish=args.polish, sample="laplace")
+        n_starts=args.starts, max_steps=args.max_steps, polish=args.polish, sample="laplace",
+        sky=args.sky, certify=True)
     t_macro = time.time() - t0
     print(f"  macromodel: {t_macro:.0f} s, loss {macro.loss:.1f}, converged {macro.converged}, "
-          f"|grad| {macro.grad_norm:.2g}", flush=True)
+          f"|grad| {macro.grad_norm:.2g}, Hessian eigenvalues [{macro.hess_min:.2g}, "
+          f"{macro.hess_max:.2g}], certified {macro.certified}", flush=True)
     return macro, {"macro_s": t_macro}
+
+
+def _g(v) -> str:
+    return "-" if v is None else f"{v:.2g}"
 
 
 def _sigma(result) -> list | None:
@@ -162,6 +174,9 @@ def summarise(q, macro, cab, maps: list[tuple[str, dict]], times: dict, args) ->
         "macro": {
             "F": np.asarray(macro.log_flux_ratios).tolist(), "sigma": _sigma(macro),
             "loss": macro.loss, "converged": macro.converged, "grad_norm": macro.grad_norm,
+            "certified": macro.certified, "hess_min": macro.hess_min,
+            "hess_max": macro.hess_max, "sky": bool(macro.model.sky),
+            "sky_per_pixel": mm["sky_per_pixel"],
             "chi2_red": mm["chi2"] / mm["n_pixels"], "n_pixels": mm["n_pixels"],
             "theta_E": float(macro.params["theta_E"]), "gamma": float(macro.params["t"]) + 1.0,
             **{k: float(v) for k, v in macro.derived.items()},
@@ -281,7 +296,8 @@ def table(summaries: list[dict]) -> str:
             lines.append(f"| {s['lens']} | " + " | ".join(
                 f"{d:+.2f} ({sd:.2f})" for d, sd in zip(c["minus_macro"], c["spread"],
                                                        strict=True)) + " |")
-    lines += ["", "| lens | wall macro / CAB (s) | macro chi2_red | converged, grad | theta_E "
+    lines += ["", "| lens | wall macro / CAB (s) | macro chi2_red | converged, grad, "
+              "certified (Hessian min) | theta_E "
               "(start) | gamma (start) | gamma_ext (start) | CAB converged (certified) | "
               "CAB chi2_red on the data |", "|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
@@ -289,7 +305,8 @@ def table(summaries: list[dict]) -> str:
         c = s.get("cab", {})
         lines.append(
             f"| {s['lens']} | {s['wall_s']['macro_s']:.0f} / {s['wall_s']['cab_s']:.0f} | "
-            f"{m['chi2_red']:.2f} | {m['converged']}, {m['grad_norm']:.2g} | "
+            f"{m['chi2_red']:.2f} | {m['converged']}, {m['grad_norm']:.2g}, "
+            f"{m.get('certified')} ({_g(m.get('hess_min'))}) | "
             f"{m['theta_E']:.3f} ({p['theta_E']:.3f}) | {m['gamma']:.2f} ({p['gamma']:.2f}) | "
             f"{m['gamma_ext']:.3f} ({p['gamma_ext']:.3f}) | "
             + (f"{c['n_converged']}/{c['n_realizations']} ({c['n_certified']}) | "
@@ -312,6 +329,8 @@ def main() -> None:
     ap.add_argument("--starts", type=int, default=3, help="macromodel starts")
     ap.add_argument("--polish", action="store_true",
                     help="restart the macromodel at its best start (fit_macromodel's polish)")
+    ap.add_argument("--sky", action="store_true",
+                    help="fit a flat sky level (one more linear amplitude)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     root = args.root or default_root()

@@ -44,6 +44,7 @@ _EXPORTS: dict[str, str] = {
     "PointSources": "jaxcab.light.point_source",
     "Sersic": "jaxcab.light.sersic",
     "Shapelets": "jaxcab.light.shapelets",
+    "Uniform": "jaxcab.light.uniform",
     # the forward model and the likelihood
     **dict.fromkeys(("SimulatedImage", "simulate_image"), "jaxcab.likelihood.simulate"),
     **dict.fromkeys(("CutoutProblem", "LikelihoodResult", "PerCutout", "log_likelihood",

@@ -312,7 +312,8 @@ def test_bad_light_input():
         io.light_to_lenstronomy(Sersic(1.0, 0.3, 2.0, 0.8, 0.1))
     with pytest.raises(ValueError, match="coefficients is None"):
         io.light_to_lenstronomy(Shapelets(2, 0.1))
-    with pytest.raises(ValueError, match="supported: \\['SERSIC_ELLIPSE', 'SHAPELETS'\\]"):
+    with pytest.raises(ValueError,
+                       match="supported: \\['SERSIC_ELLIPSE', 'SHAPELETS', 'UNIFORM'\\]"):
         io.light_from_lenstronomy(["HERNQUIST"], [{}])
     with pytest.raises(ValueError, match="Shapelets.coefficients must have shape"):
         io.light_from_lenstronomy(["SHAPELETS"], [dict(amp=[1.0, 2.0], n_max=2, beta=0.1)])

@@ -60,11 +60,13 @@ def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     smooth lens at the true image positions, the true source), a :class:`FitResult` (of the
     fitted macro lens at the fitted image positions, its source: the paper's advice), or a
     ``(CABModel, params)`` pair given as is. Lens light: a :class:`FitResult` passes on its
-    fitted lens light and its satellite's light (``lens_light="auto"``; the satellite's mass
-    is the CAB's to absorb); otherwise see
+    fitted lens light, its satellite's light and its sky level (``lens_light="auto"``; the
+    satellite's mass is the CAB's to absorb); otherwise see
     :func:`lens_light_components`."""
     model, params = _cab_init(mock, init)
     sat_light = isinstance(init, FitResult) and init.model.satellite_light
+    if isinstance(init, FitResult) and init.model.sky and lens_light == "auto":
+        model = dataclasses.replace(model, sky=True)
     if isinstance(init, FitResult) and (init.model.n_lens_light or sat_light) \
             and lens_light == "auto":
         ll = {k: jnp.asarray(v) for k, v in init.params.items()

@@ -18,6 +18,7 @@ import numpy as np
 
 from jaxcab.fit._init import _truth_source, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
+from jaxcab.fit.certify import certify as certify_fit
 from jaxcab.fit.global_search import check_image_positions, search_starts
 from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, max_steps_option, minimise
 from jaxcab.fit.results import FitResult
@@ -100,6 +101,8 @@ def fit_macromodel(
     n_max: int = 5,
     satellite: dict | None = None,
     priors=(),
+    sky: bool = False,
+    certify: bool = False,
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
@@ -131,7 +134,10 @@ def fit_macromodel(
     ``center_x``, ``center_y``: its start; with ``R_sersic``, ``n_sersic`` also its light, a
     circular Sérsic tied to its centre). ``priors``: :class:`~jaxcab.fit.priors.GaussianPrior`
     s (or their field tuples / dicts) on physical quantities (e.g. a published model's
-    ``GaussianPrior("gamma", 2.1, 0.1)``). Other keywords go to
+    ``GaussianPrior("gamma", 2.1, 0.1)``). ``sky``: a flat background level, one more linear
+    amplitude (:class:`~jaxcab.light.uniform.Uniform`; real images). ``certify``: the
+    best fit's :class:`~jaxcab.fit.certify.Certificate` (whitened gradient and Hessian) in
+    ``hess_min``, ``hess_max``, ``certified``. Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise`.
     ``TypeError`` for arguments of the wrong type (``init=None``, the old spelling of
     ``"generic"``, is read with a deprecation warning).
@@ -143,12 +149,13 @@ def fit_macromodel(
         raise TypeError(f"sample must be False, True (NUTS) or 'laplace', got "
                         f"{type(sample).__name__}")
     nuts_options = NUTSOptions.of(sample_options, what="sample_options")
+    sky, certify = _flag(sky, "sky"), _flag(certify, "certify")
     inp = fit_inputs(mock_or_data)
     mock, problem, data = inp.source, inp.problem, inp.data
     sat0, sat_light = satellite_params(satellite) if satellite is not None else ({}, False)
     setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max,
                        satellite=satellite is not None, satellite_light=sat_light,
-                       priors=priors)
+                       priors=priors, sky=sky)
     x_obs, y_obs = check_image_positions(
         *((inp.x_images, inp.y_images) if image_positions is None else image_positions))
     comps = lens_light_components(mock, lens_light, (x_obs, y_obs))
@@ -205,6 +212,11 @@ def fit_macromodel(
             search["best_stage"] = "polish"
             final = opt2
     result = dataclasses.replace(_macro_result(setup, opt, final), search=search)
+    if certify:
+        cert = certify_fit(final.objective, data, final.u_best[0], final.whiten[0],
+                           gtol=final.gtol)
+        result = dataclasses.replace(result, hess_min=cert.hess_min, hess_max=cert.hess_max,
+                                     certified=cert.certified)
     if not sample:
         return result
     if sample == "laplace":
@@ -218,6 +230,12 @@ def fit_macromodel(
                             **_sample_kwargs(setup, params0, seed, nuts_options))
     return dataclasses.replace(result, covariance=post.covariance, sigma=post.half_width_50,
                                sigma_std=post.std, posterior=post)
+
+
+def _flag(value, name: str) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {type(value).__name__}")
+    return bool(value)
 
 
 def _better(a: Optimisation, b: Optimisation) -> bool:

@@ -45,7 +45,9 @@ class FitResult:
     ``"info"`` (:class:`~jaxcab.fit.global_search.SearchInfo` of the point-source stage, None
     with an ``init``), ``"polish_losses"``, ``"polish_converged"``, ``"polish_steps"`` (the
     restart from the best start with the preconditioner recomputed there) and
-    ``"best_stage"`` ("starts" | "polish")."""
+    ``"best_stage"`` ("starts" | "polish"). With ``fit_macromodel(certify=True)``:
+    ``hess_min``, ``hess_max`` (extreme eigenvalues of the whitened Hessian at the best fit)
+    and ``certified`` (:mod:`~jaxcab.fit.certify`); otherwise None."""
 
     model: MacroModel
     params: dict[str, np.ndarray]
@@ -66,6 +68,9 @@ class FitResult:
     posterior: Posterior | None = None
     search: dict | None = None
     grad_norm: float | None = None
+    hess_min: float | None = None
+    hess_max: float | None = None
+    certified: bool | None = None
 
     @property
     def method(self) -> str:

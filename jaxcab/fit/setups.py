@@ -44,7 +44,10 @@ Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms
   ``satellite_center`` (x, y); its light (``satellite_light=True``, macro and CAB): a
   circular Sérsic at ``satellite_center`` with ``satellite_light_R_sersic`` (arcsec, log) and
   ``satellite_light_n_sersic`` (in (0.5, 8)), its amplitude solved linearly after the lens
-  light's.
+  light's;
+- sky (both set-ups, ``sky=True``): a :class:`~jaxcab.light.uniform.Uniform` level, one
+  linear amplitude after the others and no parameter, shared by all cutouts (the residual
+  background of a real image).
 """
 
 from __future__ import annotations
@@ -76,6 +79,7 @@ from jaxcab.lensing import curved_arc_quantities, magnification, ray_shoot
 from jaxcab.light.point_source import PointSources
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
+from jaxcab.light.uniform import Uniform
 from jaxcab.likelihood.lens_light import SourceAndLensLight
 from jaxcab.likelihood.problem import PerCutout
 from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
@@ -166,16 +170,21 @@ def build_satellite_light(params: Params) -> Sersic:
                   1.0, 0.0, c[0], c[1])
 
 
-def build_light(params: Params, n_max: int, n_lens_light: int, satellite_light: bool = False):
-    """The likelihood's ``source_light``: the source, with the lens light if any (the
-    ``n_lens_light`` Sérsics of the main deflector, then the satellite's)."""
+def build_light(params: Params, n_max: int, n_lens_light: int, satellite_light: bool = False,
+                sky: bool = False):
+    """The likelihood's ``source_light``: the source, with the unlensed light if any (the
+    ``n_lens_light`` Sérsics of the main deflector, the satellite's, then the sky level)."""
     source = build_source(params, n_max)
     parts = [build_lens_light(params, n_lens_light)] if n_lens_light else []
     if satellite_light:
         parts.append(build_satellite_light(params))
+    if sky:
+        parts.append(Uniform(1.0))
     if not parts:
         return source
-    light = parts[0] if len(parts) == 1 else parts[0] + parts[1]
+    light = parts[0]
+    for p in parts[1:]:
+        light = light + p
     return SourceAndLensLight(source, light)
 
 
@@ -248,8 +257,9 @@ class AbstractSetup(eqx.Module):
     """A fit set-up: a pure map from named constrained parameters to the likelihood's
     models, which also owns its predictions. Subclasses give ``space`` (the parameters and
     their transforms), ``lens(params)`` and ``magnifications(params)``, and the static fields
-    ``n_max`` (the source's shapelet order) and ``n_lens_light`` (lens-light components;
-    fields of the subclasses, not declared here, so that each keeps its field order)."""
+    ``n_max`` (the source's shapelet order), ``n_lens_light`` (lens-light components) and
+    ``sky`` (a flat background level; fields of the subclasses, not declared here, so
+    that each keeps its field order)."""
 
     @property
     @abc.abstractmethod
@@ -295,7 +305,7 @@ class AbstractSetup(eqx.Module):
         (``source_light`` a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` with
         lens light)."""
         light = build_light(params, self.n_max, self.n_lens_light,
-                            getattr(self, "satellite_light", False))
+                            getattr(self, "satellite_light", False), self.sky)
         return self.lens(params), light, build_point_sources(params)
 
 
@@ -313,6 +323,7 @@ class MacroModel(AbstractSetup):
     n_lens_light: int = eqx.field(static=True, default=0)
     satellite: bool = eqx.field(static=True, default=False)
     satellite_light: bool = eqx.field(static=True, default=False)
+    sky: bool = eqx.field(static=True, default=False)
     priors: tuple[GaussianPrior, ...] = eqx.field(static=True, default=(),
                                                    converter=as_priors)
 
@@ -443,6 +454,7 @@ class CABModel(AbstractSetup):
     n_lens_light: int = eqx.field(static=True, default=0)
     deflector: str = eqx.field(static=True, default="sie")
     satellite_light: bool = eqx.field(static=True, default=False)
+    sky: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         if self.deflector not in CAB_DEFLECTORS:

@@ -177,6 +177,10 @@ def export_coolest(
     if fit.model.multipoles:
         raise ValueError("COOLEST 0.1.11 has no multipole mass profile: only EPL + shear "
                          "(+ lens light) fits can be exported")
+    if fit.model.satellite or fit.model.sky:
+        raise ValueError("export_coolest covers the main deflector's EPL + shear and Sérsic "
+                         "lens light only: a fit with a satellite or a sky level cannot be "
+                         "exported")
     model = fit.model
     phys = _physical(model, fit.params)
     draws = None

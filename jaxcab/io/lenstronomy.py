@@ -63,6 +63,7 @@ from jaxcab.imaging.psf import GaussianPSF
 from jaxcab.light.base import CompositeLight, LightProfile
 from jaxcab.light.sersic import Sersic
 from jaxcab.light.shapelets import Shapelets
+from jaxcab.light.uniform import Uniform
 from jaxcab.mass.base import CompositeLens, LensProfile, StackedLens
 from jaxcab.mass.curved_arc import CurvedArcSIE, CurvedArcSIS
 from jaxcab.mass.curved_arc_tan3 import CurvedArcTan3
@@ -87,7 +88,7 @@ SUPPORTED_LENS_PROFILES = (
     "CURVED_ARC_TAN_DIFF",
     "SHIFT",
 )
-SUPPORTED_LIGHT_PROFILES = ("SERSIC_ELLIPSE", "SHAPELETS")
+SUPPORTED_LIGHT_PROFILES = ("SERSIC_ELLIPSE", "SHAPELETS", "UNIFORM")
 
 _HALF_PI = 0.5 * np.pi
 
@@ -399,6 +400,7 @@ def lens_to_lenstronomy(
 _LIGHT_KEYS = {
     "SERSIC_ELLIPSE": ("amp", "R_sersic", "n_sersic", "e1", "e2", "center_x", "center_y"),
     "SHAPELETS": ("amp", "n_max", "beta", "center_x", "center_y"),
+    "UNIFORM": ("amp",),
 }
 
 
@@ -407,6 +409,8 @@ def _light_entry(name: str, kw: dict) -> LightProfile:
         raise _unknown(name, SUPPORTED_LIGHT_PROFILES)
     _check_keys(kw, _LIGHT_KEYS[name], name)
     g = lambda key, default=None: _get(kw, key, name, default)  # noqa: E731
+    if name == "UNIFORM":
+        return Uniform(g("amp"))
     centre = (g("center_x", 0.0), g("center_y", 0.0))
     if name == "SERSIC_ELLIPSE":
         phi, q = ellipticity_to_phi_q(g("e1"), g("e2"))
@@ -456,6 +460,8 @@ def _light_to_entry(p: LightProfile) -> tuple[str, dict]:
             center_x=_f(p.center_x),
             center_y=_f(p.center_y),
         )
+    if isinstance(p, Uniform):
+        return "UNIFORM", dict(amp=_f(p.amp))
     if isinstance(p, Shapelets):
         if p.coefficients is None:
             raise ValueError("Shapelets.coefficients is None: set them before exporting")
