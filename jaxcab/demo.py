@@ -32,8 +32,9 @@ from jaxcab.solve import critical_curves_and_caustics, point_in_caustic, solve_l
 from jaxcab.vocabulary import macro_init_name
 
 #: How the macromodel is started (:data:`jaxcab.vocabulary.MACRO_INITS`): "truth" (the mock's
-#: true lens) while the data-only guess ("generic") can fail on small mocks; set it to
-#: "generic" to start from the data only.
+#: true lens) while the data-only guess ("generic") can fail on small mocks (on the quick
+#: multipole mock it ends 3.8 above the truth start's loss: examples/results/demo_init/); set
+#: it to "generic" to start from the data only.
 MACRO_INIT: str = "truth"
 
 #: the three cases, with the configuration and seed of each demo mock
