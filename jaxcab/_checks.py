@@ -31,6 +31,14 @@ def as_float(value) -> jax.Array:
     return jnp.asarray(value, dtype=jnp.float64)
 
 
+def check_bool(value, name: str) -> bool:
+    """``value`` as a Python bool; ``TypeError`` naming ``name`` unless it is True or False
+    (a NumPy bool too; not 0, 1 or a string)."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 def check_field_shapes(module, owner: str) -> None:
     """Raise ``ValueError`` unless the concrete array fields of ``module`` share one shape.
 

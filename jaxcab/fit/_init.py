@@ -64,11 +64,11 @@ def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     satellite's mass is the CAB's to absorb); otherwise see
     :func:`lens_light_components`."""
     model, params = _cab_init(mock, init)
+    inherit = isinstance(init, FitResult) and lens_light == "auto"
     sat_light = isinstance(init, FitResult) and init.model.satellite_light
-    if isinstance(init, FitResult) and init.model.sky and lens_light == "auto":
+    if inherit and init.model.sky:
         model = dataclasses.replace(model, sky=True)
-    if isinstance(init, FitResult) and (init.model.n_lens_light or sat_light) \
-            and lens_light == "auto":
+    if inherit and (init.model.n_lens_light or sat_light):
         ll = {k: jnp.asarray(v) for k, v in init.params.items()
               if k.startswith("lens_light_") or (sat_light and k in SATELLITE_LIGHT_KEYS)}
         return dataclasses.replace(model, n_lens_light=init.model.n_lens_light,

@@ -88,6 +88,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxcab._checks import check_bool
 from jaxcab.fit._init import _truth_source, cab_init, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.results import CABResult, FitResult, method_of
@@ -496,8 +497,7 @@ def _check_options(priors, profile_linear, cab_gauge, cond_max) -> None:
         raise TypeError(f"priors must be a dict {{name: sigma}} or None, got "
                         f"{type(priors).__name__}")
     for name, v in (("profile_linear", profile_linear), ("cab_gauge", cab_gauge)):
-        if not isinstance(v, bool | np.bool_):
-            raise TypeError(f"{name} must be True or False, got {v!r}")
+        check_bool(v, name)
     if isinstance(cond_max, bool) or not isinstance(cond_max, numbers.Real):
         raise TypeError(f"cond_max must be a number, got {type(cond_max).__name__}")
 

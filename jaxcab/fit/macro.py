@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcab._checks import check_bool
 from jaxcab.fit._init import _truth_source, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.certify import certify as certify_fit
@@ -149,7 +150,7 @@ def fit_macromodel(
         raise TypeError(f"sample must be False, True (NUTS) or 'laplace', got "
                         f"{type(sample).__name__}")
     nuts_options = NUTSOptions.of(sample_options, what="sample_options")
-    sky, certify = _flag(sky, "sky"), _flag(certify, "certify")
+    sky, certify = check_bool(sky, "sky"), check_bool(certify, "certify")
     inp = fit_inputs(mock_or_data)
     mock, problem, data = inp.source, inp.problem, inp.data
     sat0, sat_light = satellite_params(satellite) if satellite is not None else ({}, False)
@@ -230,12 +231,6 @@ def fit_macromodel(
                             **_sample_kwargs(setup, params0, seed, nuts_options))
     return dataclasses.replace(result, covariance=post.covariance, sigma=post.half_width_50,
                                sigma_std=post.std, posterior=post)
-
-
-def _flag(value, name: str) -> bool:
-    if not isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name} must be True or False, got {type(value).__name__}")
-    return bool(value)
 
 
 def _better(a: Optimisation, b: Optimisation) -> bool:

@@ -60,7 +60,7 @@ import numpy as np
 from blackjax.diagnostics import effective_sample_size, potential_scale_reduction
 from jaxtyping import Array, Float
 
-from jaxcab._checks import is_int
+from jaxcab._checks import check_bool, is_int
 from jaxcab.fit.optimise import fd_hessian_of, whitening
 from jaxcab.fit.setups import AbstractSetup
 from jaxcab.likelihood.imaging import log_likelihood
@@ -257,9 +257,7 @@ class NUTSOptions:
             raise ValueError(f"NUTSOptions.target_acceptance_rate must be < 1, got "
                              f"{self.target_acceptance_rate!r}")
         for name in ("marginalize", "progress"):
-            if not isinstance(getattr(self, name), bool | np.bool_):
-                raise TypeError(f"NUTSOptions.{name} must be True or False, got "
-                                f"{getattr(self, name)!r}")
+            check_bool(getattr(self, name), f"NUTSOptions.{name}")
 
     @classmethod
     def of(cls, options, *, what: str = "options") -> NUTSOptions:
