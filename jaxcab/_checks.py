@@ -61,6 +61,13 @@ def check_field_shapes(module, owner: str) -> None:
         )
 
 
+def check_core(owner: str, core) -> None:
+    """``ValueError`` unless a profile's static ``core`` is a finite real number >= 0."""
+    ok = isinstance(core, int | float) and not isinstance(core, bool)
+    if not ok or not (0.0 <= core < float("inf")):
+        raise ValueError(f"{owner}.core must be a finite number >= 0 (arcsec), got {core!r}")
+
+
 def not_centre(r2: jax.Array, tiny: float = 0.0) -> jax.Array:
     """Mask ``r2 > tiny`` for the double-``where`` at a profile centre, True for NaN.
 

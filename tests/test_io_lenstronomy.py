@@ -55,6 +55,9 @@ def _lenstronomy_lens(rng, name):
         return dict(theta_E=rng.uniform(0.8, 1.5), e1=e1, e2=e2, **c)
     if name == "SIS":
         return dict(theta_E=rng.uniform(0.8, 1.5), **c)
+    if name == "NIE":  # the round NIE only: a cored SIS
+        return dict(theta_E=rng.uniform(0.8, 1.5), e1=0.0, e2=0.0, s_scale=rng.uniform(0.01, 0.2),
+                    **c)
     if name == "SHEAR":
         return dict(gamma1=rng.normal(0, 0.05), gamma2=rng.normal(0, 0.05), ra_0=0.0, dec_0=0.0)
     if name == "CONVERGENCE":
@@ -86,7 +89,7 @@ def _lenstronomy_lens(rng, name):
 
 LENS_NAMES = [n for n in io.SUPPORTED_LENS_PROFILES if n != "SHIFT"]
 # tolerance of the converted deflection vs lenstronomy (see the module docstring)
-TOL = {"SIE": 1e-8, "CURVED_ARC_TAN_DIFF": 1e-8}
+TOL = {"SIE": 1e-8, "CURVED_ARC_TAN_DIFF": 1e-8, "NIE": 1e-7}  # NIE: q = 1 - 1e-8 inside
 
 
 def _points(rng, n=40):
@@ -152,6 +155,7 @@ def _jaxcab_lenses(rng):
         EPL(rng.uniform(0.8, 1.5), rng.uniform(0.6, 1.4), rng.uniform(0.3, 0.95), phi, *c),
         SIE(rng.uniform(0.8, 1.5), rng.uniform(0.3, 0.95), -phi, *c),
         SIS(rng.uniform(0.8, 1.5), *c),
+        SIS(rng.uniform(0.8, 1.5), *c, core=0.02),
         Shear(rng.uniform(0.01, 0.1), rng.uniform(-np.pi / 2, np.pi / 2)),
         ConvergenceSheet(rng.uniform(-0.1, 0.1)),
         EllipticalMultipole(4, 0.03, rng.uniform(-np.pi, np.pi), 0.7, 0.0, 1.2, *c),
@@ -236,6 +240,7 @@ def test_shift_handling():
         (["SIS"], [dict(center_x=0.0)], "missing 'theta_E'"),
         (["SIS", "SIS"], [dict(theta_E=1.0)], "entries"),
         (["EPL"], [dict(theta_E=1.0, gamma=3.5, e1=0.0, e2=0.0)], "EPL.t"),
+        (["NIE"], [dict(theta_E=1.0, e1=0.1, e2=0.0, s_scale=0.01)], "round NIE"),
         (
             ["CURVED_ARC_TAN_DIFF"],
             [
@@ -310,6 +315,8 @@ def test_light_values_and_round_trips(rng):
 def test_bad_light_input():
     with pytest.raises(ValueError, match="b_n='exact'"):
         io.light_to_lenstronomy(Sersic(1.0, 0.3, 2.0, 0.8, 0.1))
+    with pytest.raises(ValueError, match="soft core"):
+        io.light_to_lenstronomy(Sersic(1.0, 0.3, 2.0, 0.8, 0.1, b_n="approx", core=0.01))
     with pytest.raises(ValueError, match="coefficients is None"):
         io.light_to_lenstronomy(Shapelets(2, 0.1))
     with pytest.raises(ValueError,

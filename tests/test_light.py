@@ -278,6 +278,35 @@ def test_sersic_validation():
             Sersic(**{**good, key: bad})
     with pytest.raises(ValueError, match="b_n"):
         Sersic(**good, b_n="ciotti")
+    for bad in (-0.01, np.inf, "0.01"):
+        with pytest.raises(ValueError, match="core"):
+            Sersic(**good, core=bad)
+
+
+def test_cored_sersic_is_smooth_at_a_sample_on_its_centre():
+    # n = 4: without a core d I / d centre diverges as r^(1/4 - 1) next to the centre (and
+    # is set to 0 on it); with a core it is finite, matches finite differences and is small
+    x, y = jnp.array([0.0, 0.02, -0.5]), jnp.array([0.0, 0.01, 0.3])
+    core = 0.004
+
+    def f(c, core):
+        s = Sersic(1.0, 0.3, 4.0, 0.8, 0.2, c[0], c[1], core=core)
+        return jnp.sum(s.surface_brightness(x, y) * jnp.array([1.0, 0.5, 2.0]))
+
+    c0 = jnp.zeros(2)
+    g = jax.grad(f)(c0, core)
+    h = 1e-7
+    fd = np.array([(f(c0 + h * e, core) - f(c0 - h * e, core)) / (2 * h) for e in jnp.eye(2)])
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6)
+    off = jnp.array([1e-6, 0.0])  # the coreless cusp: a slope that diverges at the centre
+    assert float(jnp.abs(jax.grad(f)(off, 0.0)[0])) > 100 * float(jnp.abs(g[0]) + 1.0)
+    # outside the core the profile is the Sérsic to O(core² / R²)
+    far = Sersic(1.0, 0.3, 4.0, 0.8, 0.2)
+    xs, ys = jnp.array([0.3, -0.6]), jnp.array([0.1, 0.4])
+    cored = dataclasses.replace(far, core=core)
+    rel = np.abs(np.asarray(cored.surface_brightness(xs, ys) / far.surface_brightness(xs, ys)) - 1)
+    r = np.sqrt(np.asarray(far.elliptical_radius_squared(xs, ys))) * 0.3
+    assert np.all(rel < 2.0 * (core / r) ** 2)
 
 
 # ----------------------------------------------------------------------------- shapelets

@@ -182,3 +182,75 @@ def test_vmap_over_stack_equals_loop(make, rng):
 def test_bad_input_raises(build, match):
     with pytest.raises(ValueError, match=match):
         build()
+
+
+# ----------------------------------------------------------------------------- cored SIS
+
+
+def test_cored_sis_matches_lenstronomy_nie(rng):
+    # lenstronomy's NIE at e1 = e2 = 0 (it sets q = 1 - 1e-8 internally: 1e-7 relative; its
+    # Hessian near q = 1 loses more digits: 1e-5 of the largest entry)
+    lm = LensModel(["NIE"])
+    for _ in range(5):
+        p = dict(theta_E=rng.uniform(0.05, 1.5), center_x=rng.normal(0, 0.3),
+                 center_y=rng.normal(0, 0.3))
+        core = rng.uniform(0.002, 0.2)
+        kw = dict(p, e1=0.0, e2=0.0, s_scale=core)
+        m = SIS(**p, core=core)
+        x = np.concatenate([[p["center_x"]], p["center_x"] + rng.normal(0, 3 * core, 10),
+                            rng.uniform(-3.0, 3.0, 20)])
+        y = np.concatenate([[p["center_y"]], p["center_y"] + rng.normal(0, 3 * core, 10),
+                            rng.uniform(-3.0, 3.0, 20)])
+        a, psi, h = (np.asarray(v) for v in _all(m, x, y))
+        la = np.stack(lm.alpha(x, y, [kw]))
+        np.testing.assert_allclose(a, la, rtol=1e-7, atol=1e-12)
+        lh = np.stack(lm.hessian(x, y, [kw]))
+        np.testing.assert_allclose(h, lh, rtol=1e-5, atol=1e-5 * np.abs(lh).max())
+        np.testing.assert_allclose(m.convergence(x, y), lm.kappa(x, y, [kw]), rtol=3e-5)
+        # the potential up to its constant; ours is 0 at the centre
+        lpsi = lm.potential(x, y, [kw])
+        np.testing.assert_allclose(psi - psi[0], lpsi - lpsi[0], rtol=1e-7, atol=1e-12)
+        assert abs(psi[0]) < 1e-15
+
+
+def test_cored_sis_invariants_and_limits(rng):
+    core = 0.01
+    m = SIS(0.3, 0.1, -0.2, core=core)
+    x, y = jnp.asarray(rng.uniform(-1, 1, (2, 12)))
+    _, _, (f_xx, f_xy, f_yx, f_yy) = _all(m, x, y)
+    np.testing.assert_allclose(0.5 * (f_xx + f_yy), m.convergence(x, y), rtol=1e-12)
+    hpsi = _psi_hessian(m, x, y)
+    np.testing.assert_allclose(hpsi[:, 0, 0], f_xx, rtol=1e-10, atol=1e-13)
+    # the deflection is the potential's gradient
+    g = jax.vmap(jax.grad(lambda p: m.potential(p[0], p[1])))(jnp.stack([x, y], -1))
+    np.testing.assert_allclose(g.T, np.stack(m.deflection(x, y)), rtol=1e-10, atol=1e-14)
+    # far from the core: the SIS, to O(core / r) in the deflection
+    far = SIS(0.3, 0.1, -0.2)
+    xf, yf = jnp.array([1.1, -2.0]), jnp.array([0.5, 1.5])
+    r = np.hypot(np.asarray(xf) - 0.1, np.asarray(yf) + 0.2)
+    rel = np.abs(np.asarray(m.deflection(xf, yf)[0]) / np.asarray(far.deflection(xf, yf)[0]) - 1)
+    assert np.all(rel < 1.01 * core / r) and np.all(rel > 0.5 * core / r)
+    # the limit core -> 0 is the SIS
+    tiny = SIS(0.3, 0.1, -0.2, core=1e-12)
+    np.testing.assert_allclose(np.stack(tiny.deflection(xf, yf)), np.stack(far.deflection(xf, yf)),
+                               rtol=1e-10)
+    with pytest.raises(ValueError, match="core"):
+        SIS(0.3, core=-0.01)
+
+
+def test_cored_sis_is_smooth_in_its_centre_at_a_sample_point():
+    # a sample exactly on the centre: without a core d(alpha)/d(centre) diverges there,
+    # with one it is finite, continuous, and matches finite differences
+    x, y = jnp.array([0.0, 0.004]), jnp.array([0.0, -0.002])
+    core = 0.005
+
+    def f(c):
+        ax, ay = SIS(0.1, c[0], c[1], core=core).deflection(x, y)
+        return jnp.sum(ax * jnp.array([1.0, 0.3]) - 0.7 * ay)
+
+    c0 = jnp.zeros(2)
+    g = jax.grad(f)(c0)
+    h = 1e-7
+    fd = np.array([(f(c0 + h * e) - f(c0 - h * e)) / (2 * h) for e in jnp.eye(2)])
+    np.testing.assert_allclose(g, fd, rtol=1e-6)
+    assert np.all(np.abs(np.asarray(g)) < 0.1 / core)

@@ -71,8 +71,10 @@ def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     if inherit and (init.model.n_lens_light or sat_light):
         ll = {k: jnp.asarray(v) for k, v in init.params.items()
               if k.startswith("lens_light_") or (sat_light and k in SATELLITE_LIGHT_KEYS)}
+        core = init.model.satellite_core if sat_light else 0.0
         return dataclasses.replace(model, n_lens_light=init.model.n_lens_light,
-                                   satellite_light=sat_light), {**params, **ll}
+                                   satellite_light=sat_light, satellite_core=core), \
+            {**params, **ll}
     if isinstance(init, tuple) and lens_light == "auto":
         return model, params
     comps = lens_light_components(mock, lens_light)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcab._checks import check_bool
+from jaxcab._checks import check_bool, check_core
 from jaxcab.fit._init import _truth_source, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.certify import certify as certify_fit
@@ -24,7 +24,13 @@ from jaxcab.fit.global_search import check_image_positions, search_starts
 from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, max_steps_option, minimise
 from jaxcab.fit.results import FitResult
 from jaxcab.fit.sample import NUTSOptions, sample_posterior
-from jaxcab.fit.setups import CABModel, MacroModel, lens_light_params, macro_params
+from jaxcab.fit.setups import (
+    SATELLITE_CORE,
+    CABModel,
+    MacroModel,
+    lens_light_params,
+    macro_params,
+)
 from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
 from jaxcab.fit.uncertainty import macro_laplace
 from jaxcab.likelihood.positions import DEFAULT_SIGMA_ASTRO, ImagePositions
@@ -58,29 +64,34 @@ def _derived_macro(model: MacroModel, params) -> dict[str, float]:
     return out
 
 
-def satellite_params(satellite) -> tuple[dict, bool]:
-    """``(entries, with_light)``: the satellite's start entries from a dict ``theta_E``,
-    ``center_x``, ``center_y`` (arcsec) and, for its light, ``R_sersic`` (arcsec) and
-    ``n_sersic``. ``ValueError`` / ``TypeError`` for a malformed one."""
+def satellite_params(satellite) -> tuple[dict, bool, float | None]:
+    """``(entries, with_light, core)``: the satellite's start entries from a dict ``theta_E``,
+    ``center_x``, ``center_y`` (arcsec), for its light ``R_sersic`` (arcsec) and
+    ``n_sersic``, and optionally ``core`` (arcsec, >= 0; None when absent).
+    ``ValueError`` / ``TypeError`` for a malformed one."""
     if not isinstance(satellite, dict):
         raise TypeError(f"satellite must be a dict (theta_E, center_x, center_y[, R_sersic, "
-                        f"n_sersic]) or None, got {type(satellite).__name__}")
+                        f"n_sersic][, core]) or None, got {type(satellite).__name__}")
     need, light = ("theta_E", "center_x", "center_y"), ("R_sersic", "n_sersic")
     missing = [k for k in need if k not in satellite]
-    unknown = sorted(set(satellite) - set(need) - set(light))
+    unknown = sorted(set(satellite) - set(need) - set(light) - {"core"})
     if missing or unknown:
-        raise ValueError(f"satellite needs {need} (and for its light {light}); missing "
-                         f"{missing}, unknown {unknown}")
+        raise ValueError(f"satellite needs {need} (and for its light {light}; optional "
+                         f"'core'); missing {missing}, unknown {unknown}")
     with_light = any(k in satellite for k in light)
     if with_light and not all(k in satellite for k in light):
         raise ValueError(f"satellite light needs both {light}, got {sorted(satellite)}")
-    v = {k: float(satellite[k]) for k in satellite}
+    core = satellite.get("core")
+    if core is not None:
+        check_core("satellite", core)
+        core = float(core)
+    v = {k: float(satellite[k]) for k in (*need, *light) if k in satellite}
     out = {"satellite_theta_E": jnp.asarray(v["theta_E"], jnp.float64),
            "satellite_center": jnp.array([v["center_x"], v["center_y"]], jnp.float64)}
     if with_light:
         out.update(satellite_light_R_sersic=jnp.asarray(v["R_sersic"], jnp.float64),
                    satellite_light_n_sersic=jnp.asarray(v["n_sersic"], jnp.float64))
-    return out, with_light
+    return out, with_light, core
 
 
 def fit_macromodel(
@@ -133,8 +144,10 @@ def fit_macromodel(
     true shapes as the initial guess for every ``init``). ``n_max``: the shapelet order of
     the source (the paper's 5). ``satellite``: a satellite SIS (a dict ``theta_E``,
     ``center_x``, ``center_y``: its start; with ``R_sersic``, ``n_sersic`` also its light, a
-    circular Sérsic tied to its centre). ``priors``: :class:`~jaxcab.fit.priors.GaussianPrior`
-    s (or their field tuples / dicts) on physical quantities (e.g. a published model's
+    circular Sérsic tied to its centre; ``core``: the core of both, arcsec, default
+    :data:`~jaxcab.fit.setups.SATELLITE_CORE` sample spacings). ``priors``:
+    :class:`~jaxcab.fit.priors.GaussianPrior` s (or their field tuples / dicts) on physical
+    quantities (e.g. a published model's
     ``GaussianPrior("gamma", 2.1, 0.1)``). ``sky``: a flat background level, one more linear
     amplitude (:class:`~jaxcab.light.uniform.Uniform`; real images). ``certify``: the
     best fit's :class:`~jaxcab.fit.certify.Certificate` (whitened gradient and Hessian) in
@@ -153,10 +166,13 @@ def fit_macromodel(
     sky, certify = check_bool(sky, "sky"), check_bool(certify, "certify")
     inp = fit_inputs(mock_or_data)
     mock, problem, data = inp.source, inp.problem, inp.data
-    sat0, sat_light = satellite_params(satellite) if satellite is not None else ({}, False)
+    sat0, sat_light, sat_core = (satellite_params(satellite) if satellite is not None
+                                 else ({}, False, 0.0))
+    if sat_core is None:
+        sat_core = SATELLITE_CORE * problem.pixel_scale / problem.supersampling
     setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max,
                        satellite=satellite is not None, satellite_light=sat_light,
-                       priors=priors, sky=sky)
+                       satellite_core=sat_core, priors=priors, sky=sky)
     x_obs, y_obs = check_image_positions(
         *((inp.x_images, inp.y_images) if image_positions is None else image_positions))
     comps = lens_light_components(mock, lens_light, (x_obs, y_obs))

@@ -44,7 +44,7 @@ Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms
   ``satellite_center`` (x, y); its light (``satellite_light=True``, macro and CAB): a
   circular Sérsic at ``satellite_center`` with ``satellite_light_R_sersic`` (arcsec, log) and
   ``satellite_light_n_sersic`` (in (0.5, 8)), its amplitude solved linearly after the lens
-  light's;
+  light's; both with the set-up's static ``satellite_core`` (arcsec, :data:`SATELLITE_CORE`);
 - sky (both set-ups, ``sky=True``): a :class:`~jaxcab.light.uniform.Uniform` level, one
   linear amplitude after the others and no parameter, shared by all cutouts (the residual
   background of a real image).
@@ -60,7 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxcab._checks import is_int
+from jaxcab._checks import check_core, is_int
 from jaxcab.fit.priors import GaussianPrior, as_priors, prior_residuals
 from jaxcab.fit.transforms import (
     Ellipticity,
@@ -121,6 +121,13 @@ def _lens_light_transforms(n: int):
     return tr, shapes
 
 
+#: the default core of a satellite's SIS and Sérsic light, in units of the likelihood's sample
+#: spacing (pixel / supersampling): a centre on a sample point is then smooth (without one the
+#: gradient in the centre diverges there and a fit locks onto the sample point), while the
+#: satellite's deflection and shear at a distance r change by O(core / r) of its own
+#: (``fit_macromodel(satellite={..., "core": ...})`` sets another, in arcsec)
+SATELLITE_CORE = 0.25
+
 #: the parameters of a satellite's light (:func:`build_satellite_light`)
 SATELLITE_LIGHT_KEYS = ("satellite_center", "satellite_light_R_sersic",
                         "satellite_light_n_sersic")
@@ -163,21 +170,23 @@ def build_lens_light(params: Params, n: int):
     return light
 
 
-def build_satellite_light(params: Params) -> Sersic:
-    """The satellite's light: a circular Sérsic at ``satellite_center`` (unit amplitude)."""
+def build_satellite_light(params: Params, core: float = 0.0) -> Sersic:
+    """The satellite's light: a circular Sérsic at ``satellite_center`` (unit amplitude;
+    ``core``: its soft core, arcsec, see :class:`~jaxcab.light.sersic.Sersic`)."""
     c = params["satellite_center"]
     return Sersic(1.0, params["satellite_light_R_sersic"], params["satellite_light_n_sersic"],
-                  1.0, 0.0, c[0], c[1])
+                  1.0, 0.0, c[0], c[1], core=core)
 
 
 def build_light(params: Params, n_max: int, n_lens_light: int, satellite_light: bool = False,
-                sky: bool = False):
+                sky: bool = False, satellite_core: float = 0.0):
     """The likelihood's ``source_light``: the source, with the unlensed light if any (the
-    ``n_lens_light`` Sérsics of the main deflector, the satellite's, then the sky level)."""
+    ``n_lens_light`` Sérsics of the main deflector, the satellite's with its ``satellite_core``,
+    then the sky level)."""
     source = build_source(params, n_max)
     parts = [build_lens_light(params, n_lens_light)] if n_lens_light else []
     if satellite_light:
-        parts.append(build_satellite_light(params))
+        parts.append(build_satellite_light(params, satellite_core))
     if sky:
         parts.append(Uniform(1.0))
     if not parts:
@@ -305,14 +314,16 @@ class AbstractSetup(eqx.Module):
         (``source_light`` a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` with
         lens light)."""
         light = build_light(params, self.n_max, self.n_lens_light,
-                            getattr(self, "satellite_light", False), self.sky)
+                            getattr(self, "satellite_light", False), self.sky,
+                            getattr(self, "satellite_core", 0.0))
         return self.lens(params), light, build_point_sources(params)
 
 
 class MacroModel(AbstractSetup):
     """EPL + shear (+ multipoles m = 1, 3, 4 with ``multipoles=True``; + a satellite SIS
     with ``satellite=True``, its light a circular Sérsic at its centre with
-    ``satellite_light=True``), Sérsic + shapelets (``n_max``) source, ``n_images`` free point
+    ``satellite_light=True``; ``satellite_core``: the core of both, arcsec, see
+    :data:`SATELLITE_CORE`), Sérsic + shapelets (``n_max``) source, ``n_images`` free point
     sources; ``priors``: :class:`~jaxcab.fit.priors.GaussianPrior` s on physical quantities.
     :meth:`build` maps a parameter dict (names in the module docstring) to
     ``(lens, source_light, point_sources)``."""
@@ -323,6 +334,7 @@ class MacroModel(AbstractSetup):
     n_lens_light: int = eqx.field(static=True, default=0)
     satellite: bool = eqx.field(static=True, default=False)
     satellite_light: bool = eqx.field(static=True, default=False)
+    satellite_core: float = eqx.field(static=True, default=0.0)
     sky: bool = eqx.field(static=True, default=False)
     priors: tuple[GaussianPrior, ...] = eqx.field(static=True, default=(),
                                                    converter=as_priors)
@@ -333,6 +345,7 @@ class MacroModel(AbstractSetup):
         if self.satellite_light and not self.satellite:
             raise ValueError("MacroModel: satellite_light=True needs satellite=True (its light "
                              "is centred on the satellite's mass)")
+        check_core("MacroModel.satellite", self.satellite_core)
         names = self.space.names
         for p in self.priors:
             if p.entry not in names:
@@ -370,7 +383,7 @@ class MacroModel(AbstractSetup):
                                                   cx, cy)
         if self.satellite:
             c = params["satellite_center"]
-            lens = lens + SIS(params["satellite_theta_E"], c[0], c[1])
+            lens = lens + SIS(params["satellite_theta_E"], c[0], c[1], core=self.satellite_core)
         return lens
 
     def magnifications(self, params: Params) -> Float[Array, " n_images"]:
@@ -454,9 +467,11 @@ class CABModel(AbstractSetup):
     n_lens_light: int = eqx.field(static=True, default=0)
     deflector: str = eqx.field(static=True, default="sie")
     satellite_light: bool = eqx.field(static=True, default=False)
+    satellite_core: float = eqx.field(static=True, default=0.0)
     sky: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
+        check_core("CABModel.satellite", self.satellite_core)
         if self.deflector not in CAB_DEFLECTORS:
             raise ValueError(f"CABModel.deflector must be one of {CAB_DEFLECTORS}, got "
                              f"{self.deflector!r}")

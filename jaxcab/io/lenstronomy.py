@@ -11,7 +11,9 @@ Conventions mapped (lenstronomy 1.14.2 -> jaxcab):
 - ``EPL``: ``gamma = t + 1``; ``e1, e2`` <-> ``q, phi`` as lenstronomy's ``param_util``:
   ``phi = arctan2(e2, e1) / 2``, ``q = (1 - |e|) / (1 + |e|)``, ``e = (1 - q)/(1 + q) e^{2i phi}``.
   Position angles come back in (-pi/2, pi/2]; q = 1 comes back with phi = 0.
-- ``SIE``, ``SIS``, ``NFW`` (``Rs`` -> ``R_s``): same parameters.
+- ``SIE``, ``SIS``, ``NFW`` (``Rs`` -> ``R_s``): same parameters. An :class:`SIS` with a
+  ``core`` is ``NIE`` with ``e1 = e2 = 0``, ``s_scale = core`` (an ``NIE`` with e != 0 has no
+  jaxcab counterpart and raises).
 - ``SHEAR``: ``gamma1 + i gamma2 = gamma e^{2 i phi}``; ``ra_0``, ``dec_0`` must be 0 (a shifted
   expansion point adds a constant deflection, which jaxcab's :class:`Shear` does not carry).
 - ``CONVERGENCE``: ``kappa``; ``ra_0``, ``dec_0`` must be 0 for the same reason.
@@ -33,7 +35,8 @@ Conventions mapped (lenstronomy 1.14.2 -> jaxcab):
   differently (see :mod:`jaxcab.mass.curved_arc`) and the conversion raises.
 - Light ``SERSIC_ELLIPSE``: jaxcab's :class:`Sersic` with ``b_n="approx"`` is lenstronomy's
   profile exactly. Imports give ``b_n="approx"``; exporting a ``b_n="exact"`` Sersic raises (its
-  b_n, hence its shape at a given R_sersic, differs from lenstronomy's by up to 0.02).
+  b_n, hence its shape at a given R_sersic, differs from lenstronomy's by up to 0.02), and so
+  does one with a ``core`` (lenstronomy has no soft-cored Sérsic).
 - Light ``SHAPELETS``: ``amp`` (lenstronomy's order) <-> ``coefficients``, ``n_max``, ``beta``.
 
 Data: :func:`observation_from_kwargs` turns lenstronomy's ``kwargs_data`` / ``kwargs_psf``
@@ -80,6 +83,7 @@ SUPPORTED_LENS_PROFILES = (
     "EPL",
     "SIE",
     "SIS",
+    "NIE",
     "SHEAR",
     "CONVERGENCE",
     "MULTIPOLE_ELL",
@@ -153,6 +157,7 @@ _LENS_KEYS = {
     "EPL": ("theta_E", "gamma", "e1", "e2", "center_x", "center_y"),
     "SIE": ("theta_E", "e1", "e2", "center_x", "center_y"),
     "SIS": ("theta_E", "center_x", "center_y"),
+    "NIE": ("theta_E", "e1", "e2", "s_scale", "center_x", "center_y"),
     "SHEAR": ("gamma1", "gamma2", "ra_0", "dec_0"),
     "CONVERGENCE": ("kappa", "ra_0", "dec_0"),
     "MULTIPOLE_ELL": ("m", "a_m", "phi_m", "q", "center_x", "center_y", "r_E"),
@@ -201,6 +206,12 @@ def _lens_entry(name: str, kw: dict) -> LensProfile:
         return EPL(g("theta_E"), g("gamma") - 1.0, q, phi, *centre)
     if name == "SIS":
         return SIS(g("theta_E"), *centre)
+    if name == "NIE":
+        if g("e1") != 0.0 or g("e2") != 0.0:
+            raise ValueError(f"NIE with e1, e2 = {g('e1')}, {g('e2')}: only the round NIE (a "
+                             "cored SIS, e1 = e2 = 0) has a jaxcab counterpart")
+        core = g("s_scale")
+        return SIS(g("theta_E"), *centre, core=core) if core > 0.0 else SIS(g("theta_E"), *centre)
     if name == "SHEAR":
         _zero_offset(kw, name, "Shear")
         g1, g2 = g("gamma1"), g("gamma2")
@@ -335,9 +346,10 @@ def _lens_to_entries(p: LensProfile, approximate_multipoles: bool) -> list[tuple
         kw["gamma"] = _f(p.t) + 1.0
         return [("EPL", {k: kw[k] for k in _LENS_KEYS["EPL"]})]
     if isinstance(p, SIS):
-        return [
-            ("SIS", dict(theta_E=_f(p.theta_E), center_x=_f(p.center_x), center_y=_f(p.center_y)))
-        ]
+        kw = dict(theta_E=_f(p.theta_E), center_x=_f(p.center_x), center_y=_f(p.center_y))
+        if p.core:
+            return [("NIE", dict(kw, e1=0.0, e2=0.0, s_scale=float(p.core)))]
+        return [("SIS", kw)]
     if isinstance(p, Shear):
         g, phi = _f(p.gamma), _f(p.phi)
         return [
@@ -450,6 +462,9 @@ def _light_to_entry(p: LightProfile) -> tuple[str, dict]:
                 "uses b_n = 1.9992 n - 0.3271, up to 0.02 off the exact root); build it with "
                 "b_n='approx' to export it"
             )
+        if p.core:
+            raise ValueError(f"Sersic with core={p.core} has no lenstronomy counterpart "
+                             "(SERSIC_ELLIPSE has no soft core)")
         e1, e2 = phi_q_to_ellipticity(_f(p.phi), _f(p.q))
         return "SERSIC_ELLIPSE", dict(
             amp=_f(p.amp),

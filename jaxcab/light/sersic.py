@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from jax.scipy.special import gammaln
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxcab._checks import as_float, check_range
+from jaxcab._checks import as_float, check_core, check_range
 from jaxcab.light.base import SingleAmplitudeLight, _broadcast
 
 _N_NEWTON = 4  # from the Ciotti & Bertin start, 3 steps already reach 1e-15 for 0.5 <= n <= 8
@@ -119,6 +119,9 @@ class Sersic(SingleAmplitudeLight):
 
     ``b_n`` (static, keyword-only): ``"exact"`` (default: R_sersic is exactly the half-light
     radius) or ``"approx"`` (lenstronomy's 1.9992 n - 0.3271, to match lenstronomy's values).
+    ``core`` (static, keyword-only, arcsec, >= 0; default 0, the Sérsic): R² -> R² + core²,
+    a soft core that makes the cusp of n > 1/2 smooth (no lenstronomy equivalent; the
+    profile changes by O(core² / R²) outside it, so use one much smaller than a pixel).
     The approximation is off by 0.021 at n = 0.5 (0.6725 vs ln 2), 0.006 at n = 1 and under
     1.5e-3 (2e-4 relative) for n >= 2; the flux inside R_sersic is then up to 1% off one half.
     """
@@ -131,10 +134,12 @@ class Sersic(SingleAmplitudeLight):
     center_x: float = eqx.field(converter=as_float, default=0.0)
     center_y: float = eqx.field(converter=as_float, default=0.0)
     b_n: str = eqx.field(static=True, default="exact", kw_only=True)
+    core: float = eqx.field(static=True, default=0.0, kw_only=True)
 
     def __check_init__(self):
         if self.b_n not in ("exact", "approx"):
             raise ValueError(f"Sersic.b_n must be 'exact' or 'approx', got {self.b_n!r}")
+        check_core("Sersic", self.core)
         check_range("amp", self.amp, owner="Sersic")
         check_range("R_sersic", self.R_sersic, 0.0, lo_open=True, owner="Sersic")
         check_range("n_sersic", self.n_sersic, 0.5, 8.0, owner="Sersic")
@@ -159,6 +164,8 @@ class Sersic(SingleAmplitudeLight):
 
     def _unit(self, x, y):
         u = self.elliptical_radius_squared(x, y)
+        if self.core:
+            u = u + (self.core / self.R_sersic) ** 2
         # (R/R_s)^(1/n) = u^(1/2n): its derivative diverges at u = 0 for n > 1/2, so mask the
         # centre (value -> its limit 0, gradient there -> 0). u > 0 is safe in float64 down to
         # the smallest subnormal since 1/2n >= 1/16.

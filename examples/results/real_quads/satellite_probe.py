@@ -9,10 +9,16 @@ parameters, not whitened; the 5 mas image-position term left out).
 With ``--split``: the gradient of -log L with respect to the satellite centre through its
 SIS mass and through its Sérsic light separately, at the fit and 0.01" (a quarter pixel) off.
 
-Usage: ``python examples/results/real_quads/satellite_probe.py [--split] MACRO.npz [...] >>
-satellite_probe.txt`` (the shared real_quads folder must be found).
+With ``--core``: the same split, and -log L along x through the fit's satellite centre
+(+-0.02"), without a core and with the default core of both (``SATELLITE_CORE`` sample
+spacings, ``jaxcab.fit.setups``), and the gradient at the fit against central finite
+differences (step 1e-6").
+
+Usage: ``python examples/results/real_quads/satellite_probe.py [--split | --core] MACRO.npz
+[...] >> satellite_probe.txt`` (the shared real_quads folder must be found).
 """
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -22,7 +28,7 @@ import numpy as np
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit._inputs import fit_inputs
-from jaxcab.fit.setups import build_light, build_point_sources
+from jaxcab.fit.setups import SATELLITE_CORE, build_light, build_point_sources
 from jaxcab.fit.storage import load_result
 from jaxcab.io.real_quads import find_real_quads, load_real_quad
 from jaxcab.likelihood import log_likelihood
@@ -38,19 +44,23 @@ def entry_names(space, params) -> list[str]:
     return out
 
 
-def split_gradient(inp, r) -> None:
-    """d(-log L)/d(satellite centre) through the SIS mass and through the Sérsic light."""
-    m = r.model
-    p = {k: jnp.asarray(v) for k, v in r.params.items()}
+def centre_loss(inp, m, p):
+    """-log L as a function of the satellite centre of the mass and of the light."""
 
     def loss(c_mass, c_light):
         lens = m.lens({**p, "satellite_center": c_mass})
         light = build_light({**p, "satellite_center": c_light}, m.n_max, m.n_lens_light,
-                            m.satellite_light, m.sky)
+                            m.satellite_light, m.sky, m.satellite_core)
         return -log_likelihood(inp.problem, inp.data, lens, light,
                                build_point_sources(p)).log_likelihood
 
-    grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
+    return loss
+
+
+def split_gradient(inp, r) -> None:
+    """d(-log L)/d(satellite centre) through the SIS mass and through the Sérsic light."""
+    p = {k: jnp.asarray(v) for k, v in r.params.items()}
+    grad = jax.jit(jax.grad(centre_loss(inp, r.model, p), argnums=(0, 1)))
     for label, shift in (("at the fit", 0.0), ("0.01 arcsec off in x", 0.01)):
         c = p["satellite_center"] + jnp.array([shift, 0.0])
         gm, gl = grad(c, c)
@@ -58,9 +68,33 @@ def split_gradient(inp, r) -> None:
               f"through its Sérsic light {np.round(np.asarray(gl), 1).tolist()}")
 
 
+def core_scan(inp, r) -> None:
+    """-log L along x through the satellite centre, without and with the default core."""
+    p = {k: jnp.asarray(v) for k, v in r.params.items()}
+    c0 = p["satellite_center"]
+    offsets = np.linspace(-0.02, 0.02, 21)
+    core = SATELLITE_CORE * inp.problem.pixel_scale / inp.problem.supersampling
+    print(f"  -log L - its value at the fit's centre, along x (arcsec offsets "
+          f"{offsets[0]:+.3f} .. {offsets[-1]:+.3f}, step {offsets[1] - offsets[0]:.3f}):")
+    for c in (0.0, core):
+        m = dataclasses.replace(r.model, satellite_core=c)
+        f = jax.jit(lambda c_: centre_loss(inp, m, p)(c_, c_))  # noqa: B023
+        v0 = float(f(c0))
+        row = [float(f(c0 + jnp.array([d, 0.0]))) - v0 for d in offsets]
+        print(f"    core {c:.4f}: " + " ".join(f"{v:+.1f}" for v in row))
+        g = np.asarray(jax.jit(jax.grad(f))(c0))
+        h = 1e-6
+        fd = [(float(f(c0 + h * e)) - float(f(c0 - h * e))) / (2 * h) for e in jnp.eye(2)]
+        print(f"      gradient at the fit's centre {np.round(g, 2).tolist()}, finite "
+              f"differences {np.round(fd, 2).tolist()}")
+    print(f"  split with the core {core:.4f}:")
+    split_gradient(inp, dataclasses.replace(r, model=dataclasses.replace(
+        r.model, satellite_core=core)))
+
+
 def main(paths: list[str]) -> None:
-    split = "--split" in paths
-    paths = [p for p in paths if p != "--split"]
+    split, core = "--split" in paths, "--core" in paths
+    paths = [p for p in paths if p not in ("--split", "--core")]
     q = load_real_quad(find_real_quads(Path(__file__).parents[2] / "real_quads.py") / LENS)
     inp = fit_inputs(q.observation)
     xs, ys = np.asarray(inp.problem.x).ravel(), np.asarray(inp.problem.y).ravel()
@@ -69,6 +103,10 @@ def main(paths: list[str]) -> None:
         if split:
             print(f"== {path}: gradient with respect to the satellite centre")
             split_gradient(inp, r)
+            continue
+        if core:
+            print(f"== {path}: the satellite's core (model core {r.model.satellite_core})")
+            core_scan(inp, r)
             continue
         setup, space = r.model, r.model.space
         c = np.asarray(r.params["satellite_center"])

@@ -1,0 +1,91 @@
+"""The satellite's core: a satellite SIS and its Sérsic light centred exactly on a likelihood
+sample have a diverging gradient in their centre without a core (a fit locks onto the
+sample point, as PSJ1606's did); with the set-up's ``satellite_core`` the likelihood is
+smooth there. Also the option's validation and its passage to the CAB."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcab  # noqa: F401  (float64)
+from jaxcab.fit._inputs import fit_inputs, truth_source
+from jaxcab.fit.macro import satellite_params
+from jaxcab.fit.setups import SATELLITE_CORE, CABModel, MacroModel, macro_params
+from jaxcab.likelihood import log_likelihood
+from jaxcab.mocks import make_mock
+
+
+@pytest.fixture(scope="module")
+def setting():
+    m = make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
+                  supersampling=1, source="sersic", source_size_scale=0.3)
+    inp = fit_inputs(m)
+    p = macro_params(m.truth.lens_params, truth_source(m), inp.x_images, inp.y_images,
+                     multipoles=False)
+    # a satellite on a pixel centre of the first cutout, 0.25" from its quasar image
+    xs, ys = np.asarray(inp.problem.x[0]).ravel(), np.asarray(inp.problem.y[0]).ravel()
+    target = np.array([inp.x_images[0] + 0.2, inp.y_images[0] + 0.15])
+    k = int(np.argmin(np.hypot(xs - target[0], ys - target[1])))
+    sat, _, _ = satellite_params({"theta_E": 0.1, "center_x": float(xs[k]),
+                                  "center_y": float(ys[k]), "R_sersic": 0.1, "n_sersic": 3.0})
+    p = {**{k_: jnp.asarray(v) for k_, v in p.items()}, **sat}
+    return inp, p
+
+
+def _centre_loss(inp, p, core):
+    setup = MacroModel(satellite=True, satellite_light=True, satellite_core=core)
+
+    def loss(c):
+        return -log_likelihood(inp.problem, inp.data,
+                               *setup.build({**p, "satellite_center": c})).log_likelihood
+
+    return jax.jit(loss)
+
+
+def test_core_makes_the_centre_smooth_on_a_sample_point(setting):
+    inp, p = setting
+    c0 = p["satellite_center"]
+    core = SATELLITE_CORE * inp.problem.pixel_scale / inp.problem.supersampling
+    h = 1e-5
+
+    def fd(f):
+        return np.array([(float(f(c0 + h * e)) - float(f(c0 - h * e))) / (2 * h)
+                         for e in jnp.eye(2)])
+
+    bare, cored = _centre_loss(inp, p, 0.0), _centre_loss(inp, p, core)
+    g_bare, g_cored = np.asarray(jax.grad(bare)(c0)), np.asarray(jax.grad(cored)(c0))
+    # without a core the autodiff gradient on the sample point is not the function's slope
+    assert np.linalg.norm(g_bare - fd(bare)) > 0.5 * np.linalg.norm(fd(bare))
+    np.testing.assert_allclose(g_cored, fd(cored), rtol=1e-4, atol=1e-3)
+    # and the loss near the sample point is a smooth bowl or slope, not a cusp: its second
+    # difference over a tenth of the core is that of a parabola within 10 %
+    d = 0.1 * core
+    e = jnp.array([1.0, 0.0])
+    f = [float(cored(c0 + k * d * e)) for k in (-2, -1, 0, 1, 2)]
+    second_1, second_2 = f[1] - 2 * f[2] + f[3], (f[0] - 2 * f[2] + f[4]) / 4.0
+    assert abs(second_1 - second_2) < 0.1 * abs(second_1) + 1e-6
+
+
+def test_core_option_validation_and_cab_default():
+    with pytest.raises(ValueError, match="core"):
+        MacroModel(satellite=True, satellite_core=-0.01)
+    with pytest.raises(ValueError, match="core"):
+        satellite_params({"theta_E": 0.1, "center_x": 0.0, "center_y": 0.0, "core": np.inf})
+    entries, light, core = satellite_params({"theta_E": 0.1, "center_x": 0.0,
+                                             "center_y": 0.0, "core": 0.004})
+    assert core == 0.004 and not light and set(entries) == {"satellite_theta_E",
+                                                            "satellite_center"}
+    assert satellite_params({"theta_E": 0.1, "center_x": 0.0, "center_y": 0.0})[2] is None
+    setup = MacroModel(satellite=True, satellite_light=True, satellite_core=0.004)
+    lens_sis = setup.lens({"theta_E": 1.0, "t": 1.0, "e_lens": jnp.zeros(2),
+                           "center_lens": jnp.zeros(2), "gamma_ext": jnp.array([0.01, 0.0]),
+                           "satellite_theta_E": 0.1,
+                           "satellite_center": jnp.array([0.5, 0.5])}).components[-1]
+    assert lens_sis.core == 0.004
+    cab = CABModel.from_signs([1.0] * 4, [1.0] * 4, [1.0] * 4)
+    assert cab.satellite_core == 0.0
+    with pytest.raises(ValueError, match="core"):
+        dataclasses.replace(cab, satellite_core=-1.0)
