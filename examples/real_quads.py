@@ -8,7 +8,9 @@ For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_qua
    published model's lens light (one Sérsic, plus ``--lens-light N`` extra concentric ones),
    PSJ1606's satellite SIS with its light tied to it, the published run's priors (slope,
    axis ratio, multipoles, satellite), a 5 mas image-position term, with ``--sky`` a flat
-   sky level (one linear amplitude); certified at its end (whitened gradient and Hessian
+   sky level (one linear amplitude), with ``--core`` a soft core of a quarter sample spacing
+   in the source's and lens light's Sérsics (the satellite's SIS and light always have one:
+   ``jaxcab.fit.setups.CORE_SAMPLES``); certified at its end (whitened gradient and Hessian
    eigenvalues, ``jaxcab.fit.certify``); started from the
    published model's *start* values (``--init published``: its initial guess, not its
    result) or from the image positions alone (``--init generic``: the global search); its
@@ -30,7 +32,7 @@ exists with ``--cab`` realisations is not refitted, and a finished macromodel
 
 Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--out DIR] [--cab 30]
 [--init published|generic] [--model epl_shear_multipoles] [--lens-light 0] [--max-steps 500]
-[--starts 3] [--polish] [--sky] [--force]``.
+[--starts 3] [--polish] [--sky] [--core] [--force]``.
 """
 
 from __future__ import annotations
@@ -130,7 +132,7 @@ def _fit_macro(q, args):
         q.observation, args.model, init=init, lens_light=comps, satellite=q.satellite(),
         priors=q.priors(multipoles=multipoles), sigma_astro=SIGMA_ASTRO,
         n_starts=args.starts, max_steps=args.max_steps, polish=args.polish, sample="laplace",
-        sky=args.sky, certify=True)
+        sky=args.sky, certify=True, sersic_core="auto" if args.core else 0.0)
     t_macro = time.time() - t0
     print(f"  macromodel: {t_macro:.0f} s, loss {macro.loss:.1f}, converged {macro.converged}, "
           f"|grad| {macro.grad_norm:.2g}, Hessian eigenvalues [{macro.hess_min:.2g}, "
@@ -176,6 +178,8 @@ def summarise(q, macro, cab, maps: list[tuple[str, dict]], times: dict, args) ->
             "loss": macro.loss, "converged": macro.converged, "grad_norm": macro.grad_norm,
             "certified": macro.certified, "hess_min": macro.hess_min,
             "hess_max": macro.hess_max, "sky": bool(macro.model.sky),
+            "sersic_core": macro.model.sersic_core,
+            "satellite_core": macro.model.satellite_core if macro.model.satellite else None,
             "sky_per_pixel": mm["sky_per_pixel"],
             "chi2_red": mm["chi2"] / mm["n_pixels"], "n_pixels": mm["n_pixels"],
             "theta_E": float(macro.params["theta_E"]), "gamma": float(macro.params["t"]) + 1.0,
@@ -331,6 +335,9 @@ def main() -> None:
                     help="restart the macromodel at its best start (fit_macromodel's polish)")
     ap.add_argument("--sky", action="store_true",
                     help="fit a flat sky level (one more linear amplitude)")
+    ap.add_argument("--core", action="store_true",
+                    help="a soft core of a quarter sample spacing in the source's and lens "
+                         "light's Sersics (the satellite always has one)")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args()
     root = args.root or default_root()

@@ -13,7 +13,7 @@ import pytest
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit._inputs import fit_inputs, truth_source
 from jaxcab.fit.macro import satellite_params
-from jaxcab.fit.setups import SATELLITE_CORE, CABModel, MacroModel, macro_params
+from jaxcab.fit.setups import CABModel, MacroModel, macro_params, sample_core
 from jaxcab.likelihood import log_likelihood
 from jaxcab.mocks import make_mock
 
@@ -48,7 +48,7 @@ def _centre_loss(inp, p, core):
 def test_core_makes_the_centre_smooth_on_a_sample_point(setting):
     inp, p = setting
     c0 = p["satellite_center"]
-    core = SATELLITE_CORE * inp.problem.pixel_scale / inp.problem.supersampling
+    core = sample_core(inp.problem)
     h = 1e-5
 
     def fd(f):
@@ -89,3 +89,34 @@ def test_core_option_validation_and_cab_default():
     assert cab.satellite_core == 0.0
     with pytest.raises(ValueError, match="core"):
         dataclasses.replace(cab, satellite_core=-1.0)
+
+
+def test_sersic_core_smooths_a_source_centred_on_a_traced_ray(setting):
+    """The same lock-on in the source plane (J1251's CAB realisations stopped with the source
+    centre 1e-13" from a traced ray): ``sersic_core`` makes the loss smooth there."""
+    inp, p = setting
+    setup = MacroModel(satellite=True, satellite_light=True)
+    lens = setup.lens(p)
+    from jaxcab.lensing import ray_shoot
+
+    bx, by = ray_shoot(lens, inp.problem.x[0], inp.problem.y[0])
+    c = np.array([float(np.asarray(bx)[5, 7]), float(np.asarray(by)[5, 7])])
+    p = {**p, "source_center": jnp.asarray(c), "n_sersic": jnp.asarray(4.0)}
+    h = 1e-6
+
+    def check(core):
+        s = dataclasses.replace(setup, sersic_core=core)
+        f = jax.jit(lambda c_: -log_likelihood(
+            inp.problem, inp.data, *s.build({**p, "source_center": c_})).log_likelihood)
+        c0 = p["source_center"]
+        g = np.asarray(jax.grad(f)(c0))
+        fd = np.array([(float(f(c0 + h * e)) - float(f(c0 - h * e))) / (2 * h)
+                       for e in jnp.eye(2)])
+        return g, fd
+
+    g, fd = check(0.0)
+    assert np.linalg.norm(g - fd) > 0.1 * np.linalg.norm(fd)
+    g, fd = check(sample_core(inp.problem))
+    # (the source is far from the data's here: a gradient of 2e6 and steep curvature, so the
+    # central difference itself is good to ~1e-3)
+    np.testing.assert_allclose(g, fd, rtol=5e-3)

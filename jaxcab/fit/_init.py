@@ -61,13 +61,15 @@ def cab_init(mock: Mock, init, lens_light="auto") -> tuple[CABModel, dict]:
     fitted macro lens at the fitted image positions, its source: the paper's advice), or a
     ``(CABModel, params)`` pair given as is. Lens light: a :class:`FitResult` passes on its
     fitted lens light, its satellite's light and its sky level (``lens_light="auto"``; the
-    satellite's mass is the CAB's to absorb); otherwise see
+    satellite's mass is the CAB's to absorb), and always its Sérsics' soft core; otherwise see
     :func:`lens_light_components`."""
     model, params = _cab_init(mock, init)
     inherit = isinstance(init, FitResult) and lens_light == "auto"
     sat_light = isinstance(init, FitResult) and init.model.satellite_light
     if inherit and init.model.sky:
         model = dataclasses.replace(model, sky=True)
+    if isinstance(init, FitResult):
+        model = dataclasses.replace(model, sersic_core=init.model.sersic_core)
     if inherit and (init.model.n_lens_light or sat_light):
         ll = {k: jnp.asarray(v) for k, v in init.params.items()
               if k.startswith("lens_light_") or (sat_light and k in SATELLITE_LIGHT_KEYS)}

@@ -25,11 +25,11 @@ from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, max_steps_opt
 from jaxcab.fit.results import FitResult
 from jaxcab.fit.sample import NUTSOptions, sample_posterior
 from jaxcab.fit.setups import (
-    SATELLITE_CORE,
     CABModel,
     MacroModel,
     lens_light_params,
     macro_params,
+    sample_core,
 )
 from jaxcab.fit.transforms import amplitude_angle, q_phi_from_ellipticity
 from jaxcab.fit.uncertainty import macro_laplace
@@ -94,6 +94,18 @@ def satellite_params(satellite) -> tuple[dict, bool, float | None]:
     return out, with_light, core
 
 
+def core_option(core, problem) -> float:
+    """A ``sersic_core`` option in arcsec: a number >= 0 as is, ``"auto"``
+    :func:`~jaxcab.fit.setups.sample_core` of ``problem``; ``ValueError`` otherwise."""
+    if isinstance(core, str):
+        if core != "auto":
+            raise ValueError(f"sersic_core must be a number >= 0 (arcsec) or 'auto', got "
+                             f"{core!r}")
+        return sample_core(problem)
+    check_core("sersic", core)
+    return float(core)
+
+
 def fit_macromodel(
     mock_or_data,
     model: str = "epl_shear",
@@ -115,6 +127,7 @@ def fit_macromodel(
     priors=(),
     sky: bool = False,
     certify: bool = False,
+    sersic_core: float | str = 0.0,
     **minimise_options: Any,
 ) -> FitResult:
     """Best-fit macromodel (EPL + shear [+ multipoles]) of the four cutouts.
@@ -145,13 +158,16 @@ def fit_macromodel(
     the source (the paper's 5). ``satellite``: a satellite SIS (a dict ``theta_E``,
     ``center_x``, ``center_y``: its start; with ``R_sersic``, ``n_sersic`` also its light, a
     circular Sérsic tied to its centre; ``core``: the core of both, arcsec, default
-    :data:`~jaxcab.fit.setups.SATELLITE_CORE` sample spacings). ``priors``:
+    :data:`~jaxcab.fit.setups.CORE_SAMPLES` sample spacings). ``priors``:
     :class:`~jaxcab.fit.priors.GaussianPrior` s (or their field tuples / dicts) on physical
     quantities (e.g. a published model's
     ``GaussianPrior("gamma", 2.1, 0.1)``). ``sky``: a flat background level, one more linear
     amplitude (:class:`~jaxcab.light.uniform.Uniform`; real images). ``certify``: the
     best fit's :class:`~jaxcab.fit.certify.Certificate` (whitened gradient and Hessian) in
-    ``hess_min``, ``hess_max``, ``certified``. Other keywords go to
+    ``hess_min``, ``hess_max``, ``certified``. ``sersic_core``: a soft core (arcsec, or
+    ``"auto"``: :data:`~jaxcab.fit.setups.CORE_SAMPLES` sample spacings) of the source's and
+    the lens light's Sérsics (default 0: lenstronomy's profile; a fit whose Sérsic centre
+    locks onto a sample point, a traced ray for the source, needs one). Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise`.
     ``TypeError`` for arguments of the wrong type (``init=None``, the old spelling of
     ``"generic"``, is read with a deprecation warning).
@@ -169,10 +185,11 @@ def fit_macromodel(
     sat0, sat_light, sat_core = (satellite_params(satellite) if satellite is not None
                                  else ({}, False, 0.0))
     if sat_core is None:
-        sat_core = SATELLITE_CORE * problem.pixel_scale / problem.supersampling
+        sat_core = sample_core(problem)
     setup = MacroModel(multipoles=model == "epl_shear_multipoles", n_max=n_max,
                        satellite=satellite is not None, satellite_light=sat_light,
-                       satellite_core=sat_core, priors=priors, sky=sky)
+                       satellite_core=sat_core, sersic_core=core_option(sersic_core, problem),
+                       priors=priors, sky=sky)
     x_obs, y_obs = check_image_positions(
         *((inp.x_images, inp.y_images) if image_positions is None else image_positions))
     comps = lens_light_components(mock, lens_light, (x_obs, y_obs))

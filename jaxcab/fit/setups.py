@@ -44,7 +44,8 @@ Parameter names (constrained values; transforms from :mod:`jaxcab.fit.transforms
   ``satellite_center`` (x, y); its light (``satellite_light=True``, macro and CAB): a
   circular Sérsic at ``satellite_center`` with ``satellite_light_R_sersic`` (arcsec, log) and
   ``satellite_light_n_sersic`` (in (0.5, 8)), its amplitude solved linearly after the lens
-  light's; both with the set-up's static ``satellite_core`` (arcsec, :data:`SATELLITE_CORE`);
+  light's; both with the set-up's static ``satellite_core`` (arcsec,
+  :data:`CORE_SAMPLES`); the source's and the lens light's Sérsics with ``sersic_core``;
 - sky (both set-ups, ``sky=True``): a :class:`~jaxcab.light.uniform.Uniform` level, one
   linear amplitude after the others and no parameter, shared by all cutouts (the residual
   background of a real image).
@@ -121,12 +122,20 @@ def _lens_light_transforms(n: int):
     return tr, shapes
 
 
-#: the default core of a satellite's SIS and Sérsic light, in units of the likelihood's sample
-#: spacing (pixel / supersampling): a centre on a sample point is then smooth (without one the
-#: gradient in the centre diverges there and a fit locks onto the sample point), while the
-#: satellite's deflection and shear at a distance r change by O(core / r) of its own
-#: (``fit_macromodel(satellite={..., "core": ...})`` sets another, in arcsec)
-SATELLITE_CORE = 0.25
+#: the default soft core of a satellite's SIS and Sérsic light (and, where asked for, of the
+#: source's and lens light's Sérsics), in units of the likelihood's sample spacing (pixel /
+#: supersampling; :func:`sample_core`): a profile centred on a sample point (a pixel centre,
+#: or for the source a traced ray) is then smooth. Without one the gradient in its centre
+#: diverges there (Sérsic n > 1, SIS) and a fit locks onto the sample point. The satellite's
+#: deflection and shear at a distance r change by O(core / r) of its own, a Sérsic's light
+#: outside the core by O(core² / r²)
+CORE_SAMPLES = 0.25
+
+
+def sample_core(problem) -> float:
+    """:data:`CORE_SAMPLES` sample spacings of ``problem`` (a
+    :class:`~jaxcab.likelihood.problem.CutoutProblem`), in arcsec."""
+    return CORE_SAMPLES * problem.pixel_scale / problem.supersampling
 
 #: the parameters of a satellite's light (:func:`build_satellite_light`)
 SATELLITE_LIGHT_KEYS = ("satellite_center", "satellite_light_R_sersic",
@@ -158,14 +167,15 @@ def check_n_max(owner: str, n) -> None:
                          f">= 0, got {n!r}")
 
 
-def build_lens_light(params: Params, n: int):
-    """The ``n`` lens-light Sérsic components (unit amplitudes: solved linearly)."""
+def build_lens_light(params: Params, n: int, core: float = 0.0):
+    """The ``n`` lens-light Sérsic components (unit amplitudes: solved linearly; ``core``:
+    their soft core, arcsec, see :class:`~jaxcab.light.sersic.Sersic`)."""
     cx, cy = params["lens_light_center"][0], params["lens_light_center"][1]
     q, phi = q_phi_from_ellipticity(params["lens_light_e"])
     light = None
     for i in range(n):
         c = Sersic(1.0, params["lens_light_R_sersic"][i], params["lens_light_n_sersic"][i],
-                   q[i], phi[i], cx, cy)
+                   q[i], phi[i], cx, cy, core=core)
         light = c if light is None else light + c
     return light
 
@@ -178,16 +188,16 @@ def build_satellite_light(params: Params, core: float = 0.0) -> Sersic:
                   1.0, 0.0, c[0], c[1], core=core)
 
 
-def build_light(params: Params, n_max: int, n_lens_light: int, satellite_light: bool = False,
-                sky: bool = False, satellite_core: float = 0.0):
-    """The likelihood's ``source_light``: the source, with the unlensed light if any (the
-    ``n_lens_light`` Sérsics of the main deflector, the satellite's with its ``satellite_core``,
-    then the sky level)."""
-    source = build_source(params, n_max)
-    parts = [build_lens_light(params, n_lens_light)] if n_lens_light else []
-    if satellite_light:
-        parts.append(build_satellite_light(params, satellite_core))
-    if sky:
+def build_light(params: Params, setup: AbstractSetup):
+    """The likelihood's ``source_light`` of ``setup``: the source, with the unlensed light if
+    any (the ``n_lens_light`` Sérsics of the main deflector, the satellite's, then the sky
+    level); the Sérsics with the set-up's cores (``sersic_core``, ``satellite_core``)."""
+    core = setup.sersic_core
+    source = build_source(params, setup.n_max, core)
+    parts = [build_lens_light(params, setup.n_lens_light, core)] if setup.n_lens_light else []
+    if setup.satellite_light:
+        parts.append(build_satellite_light(params, setup.satellite_core))
+    if setup.sky:
         parts.append(Uniform(1.0))
     if not parts:
         return source
@@ -239,11 +249,12 @@ def with_lens_light(model, params: Params, components):
     return dataclasses.replace(model, n_lens_light=n), {**base, **entries}
 
 
-def build_source(params: Params, n_max: int):
-    """Sérsic + shapelets sharing ``source_center`` (unit amplitudes: solved linearly)."""
+def build_source(params: Params, n_max: int, core: float = 0.0):
+    """Sérsic + shapelets sharing ``source_center`` (unit amplitudes: solved linearly;
+    ``core``: the Sérsic's soft core, arcsec)."""
     cx, cy = params["source_center"][0], params["source_center"][1]
     q, phi = q_phi_from_ellipticity(params["e_source"])
-    sersic = Sersic(1.0, params["R_sersic"], params["n_sersic"], q, phi, cx, cy)
+    sersic = Sersic(1.0, params["R_sersic"], params["n_sersic"], q, phi, cx, cy, core=core)
     return sersic + Shapelets(n_max, params["beta_shapelets"], cx, cy)
 
 
@@ -266,9 +277,11 @@ class AbstractSetup(eqx.Module):
     """A fit set-up: a pure map from named constrained parameters to the likelihood's
     models, which also owns its predictions. Subclasses give ``space`` (the parameters and
     their transforms), ``lens(params)`` and ``magnifications(params)``, and the static fields
-    ``n_max`` (the source's shapelet order), ``n_lens_light`` (lens-light components) and
-    ``sky`` (a flat background level; fields of the subclasses, not declared here, so
-    that each keeps its field order)."""
+    ``n_max`` (the source's shapelet order), ``n_lens_light`` (lens-light components),
+    ``satellite_light``, ``satellite_core`` and ``sersic_core`` (the soft cores, arcsec, of
+    the satellite and of the source's and lens light's Sérsics) and ``sky`` (a flat
+    background level; fields of the subclasses, not declared here, so that each keeps its
+    field order)."""
 
     @property
     @abc.abstractmethod
@@ -313,17 +326,14 @@ class AbstractSetup(eqx.Module):
         """``(lens, source_light, point_sources)`` for :func:`jaxcab.likelihood.log_likelihood`
         (``source_light`` a :class:`~jaxcab.likelihood.lens_light.SourceAndLensLight` with
         lens light)."""
-        light = build_light(params, self.n_max, self.n_lens_light,
-                            getattr(self, "satellite_light", False), self.sky,
-                            getattr(self, "satellite_core", 0.0))
-        return self.lens(params), light, build_point_sources(params)
+        return self.lens(params), build_light(params, self), build_point_sources(params)
 
 
 class MacroModel(AbstractSetup):
     """EPL + shear (+ multipoles m = 1, 3, 4 with ``multipoles=True``; + a satellite SIS
     with ``satellite=True``, its light a circular Sérsic at its centre with
     ``satellite_light=True``; ``satellite_core``: the core of both, arcsec, see
-    :data:`SATELLITE_CORE`), Sérsic + shapelets (``n_max``) source, ``n_images`` free point
+    :data:`CORE_SAMPLES`), Sérsic + shapelets (``n_max``) source, ``n_images`` free point
     sources; ``priors``: :class:`~jaxcab.fit.priors.GaussianPrior` s on physical quantities.
     :meth:`build` maps a parameter dict (names in the module docstring) to
     ``(lens, source_light, point_sources)``."""
@@ -335,6 +345,7 @@ class MacroModel(AbstractSetup):
     satellite: bool = eqx.field(static=True, default=False)
     satellite_light: bool = eqx.field(static=True, default=False)
     satellite_core: float = eqx.field(static=True, default=0.0)
+    sersic_core: float = eqx.field(static=True, default=0.0)
     sky: bool = eqx.field(static=True, default=False)
     priors: tuple[GaussianPrior, ...] = eqx.field(static=True, default=(),
                                                    converter=as_priors)
@@ -346,6 +357,7 @@ class MacroModel(AbstractSetup):
             raise ValueError("MacroModel: satellite_light=True needs satellite=True (its light "
                              "is centred on the satellite's mass)")
         check_core("MacroModel.satellite", self.satellite_core)
+        check_core("MacroModel.sersic", self.sersic_core)
         names = self.space.names
         for p in self.priors:
             if p.entry not in names:
@@ -468,10 +480,12 @@ class CABModel(AbstractSetup):
     deflector: str = eqx.field(static=True, default="sie")
     satellite_light: bool = eqx.field(static=True, default=False)
     satellite_core: float = eqx.field(static=True, default=0.0)
+    sersic_core: float = eqx.field(static=True, default=0.0)
     sky: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         check_core("CABModel.satellite", self.satellite_core)
+        check_core("CABModel.sersic", self.sersic_core)
         if self.deflector not in CAB_DEFLECTORS:
             raise ValueError(f"CABModel.deflector must be one of {CAB_DEFLECTORS}, got "
                              f"{self.deflector!r}")

@@ -10,8 +10,8 @@ With ``--split``: the gradient of -log L with respect to the satellite centre th
 SIS mass and through its Sérsic light separately, at the fit and 0.01" (a quarter pixel) off.
 
 With ``--core``: the same split, and -log L along x through the fit's satellite centre
-(+-0.02"), without a core and with the default core of both (``SATELLITE_CORE`` sample
-spacings, ``jaxcab.fit.setups``), and the gradient at the fit against central finite
+(+-0.02"), without a core and with the default core of both (``sample_core``,
+``jaxcab.fit.setups``), and the gradient at the fit against central finite
 differences (step 1e-6").
 
 Usage: ``python examples/results/real_quads/satellite_probe.py [--split | --core] MACRO.npz
@@ -28,7 +28,7 @@ import numpy as np
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit._inputs import fit_inputs
-from jaxcab.fit.setups import SATELLITE_CORE, build_light, build_point_sources
+from jaxcab.fit.setups import build_light, build_point_sources, sample_core
 from jaxcab.fit.storage import load_result
 from jaxcab.io.real_quads import find_real_quads, load_real_quad
 from jaxcab.likelihood import log_likelihood
@@ -49,8 +49,7 @@ def centre_loss(inp, m, p):
 
     def loss(c_mass, c_light):
         lens = m.lens({**p, "satellite_center": c_mass})
-        light = build_light({**p, "satellite_center": c_light}, m.n_max, m.n_lens_light,
-                            m.satellite_light, m.sky, m.satellite_core)
+        light = build_light({**p, "satellite_center": c_light}, m)
         return -log_likelihood(inp.problem, inp.data, lens, light,
                                build_point_sources(p)).log_likelihood
 
@@ -73,7 +72,7 @@ def core_scan(inp, r) -> None:
     p = {k: jnp.asarray(v) for k, v in r.params.items()}
     c0 = p["satellite_center"]
     offsets = np.linspace(-0.02, 0.02, 21)
-    core = SATELLITE_CORE * inp.problem.pixel_scale / inp.problem.supersampling
+    core = sample_core(inp.problem)
     print(f"  -log L - its value at the fit's centre, along x (arcsec offsets "
           f"{offsets[0]:+.3f} .. {offsets[-1]:+.3f}, step {offsets[1] - offsets[0]:.3f}):")
     for c in (0.0, core):
