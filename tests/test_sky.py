@@ -1,6 +1,7 @@
 """The flat sky level: ``Uniform`` against lenstronomy's ``UNIFORM``, the ``sky=True`` column
 of both fit set-ups (one linear amplitude, no parameter), its passage from a macromodel to
-the CAB, and the macromodel's certificate (``fit_macromodel(certify=True)``)."""
+the CAB, and the macromodel's certificate (``fit_macromodel(certify=True)``) and Sérsic core
+(``sersic_core``), both passed on with it."""
 
 import dataclasses
 
@@ -12,7 +13,7 @@ import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit import fit_macromodel
 from jaxcab.fit._init import cab_init
 from jaxcab.fit._inputs import fit_inputs, truth_source
-from jaxcab.fit.setups import MacroModel, macro_params
+from jaxcab.fit.setups import MacroModel, macro_params, sample_core
 from jaxcab.io.lenstronomy import light_from_lenstronomy, light_to_lenstronomy
 from jaxcab.light.uniform import Uniform
 from jaxcab.likelihood import log_likelihood
@@ -76,17 +77,21 @@ def test_fit_flags_are_booleans(mocks):
         fit_macromodel(ms, init="truth", sky="yes")
     with pytest.raises(TypeError, match="certify"):
         fit_macromodel(ms, init="truth", certify=1)
+    for bad in ("big", -0.01):
+        with pytest.raises(ValueError, match="core"):
+            fit_macromodel(ms, init="truth", sersic_core=bad)
 
 
 @pytest.mark.slow
 def test_macro_fit_with_sky_is_certified_and_passes_it_to_the_cab(mocks):
     _, ms, _ = mocks
     r = fit_macromodel(ms, init="truth", n_starts=1, max_steps=200, polish=False, sky=True,
-                       certify=True)
+                       certify=True, sersic_core="auto")
     assert r.model.sky
+    assert r.model.sersic_core == sample_core(fit_inputs(ms).problem) > 0
     assert r.hess_min is not None and np.isfinite(r.hess_max) and r.hess_max > 0
     # from the truth on this well-posed small problem the optimum is reached and certified
     assert r.converged and r.certified and r.hess_min > -1e-3
     setup, _ = cab_init(ms, r)
-    assert setup.sky
+    assert setup.sky and setup.sersic_core == r.model.sersic_core
     assert not cab_init(ms, r, lens_light=None)[0].sky
