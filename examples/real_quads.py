@@ -13,7 +13,8 @@ For each lens folder of the shared ``real_quads`` data set (``jaxcab.io.real_qua
    ``jaxcab.fit.setups.CORE_SAMPLES``); certified at its end (whitened gradient and Hessian
    eigenvalues, ``jaxcab.fit.certify``); started from the
    published model's *start* values (``--init published``: its initial guess, not its
-   result) or from the image positions alone (``--init generic``: the global search); its
+   result), from the image positions alone (``--init generic``: the global search) or from
+   an earlier fit of the same data (``--init PATH`` to its ``macro.npz``); its
    Laplace sigma (half-width of the central 50%);
 3. the CAB started from that macromodel (it inherits the lens light): ``--cab N`` residual
    resamplings (the paper's 30), Sigma_stat from the Laplace covariance, Sigma_sys from
@@ -31,7 +32,7 @@ exists with ``--cab`` realisations is not refitted, and a finished macromodel
 (``--force`` refits both), so an interrupted run keeps what it finished.
 
 Usage: ``python examples/real_quads.py [LENS ...] [--root DIR] [--out DIR] [--cab 30]
-[--init published|generic] [--model epl_shear_multipoles] [--lens-light 0] [--max-steps 500]
+[--init published|generic|PATH] [--model epl_shear_multipoles] [--lens-light 0] [--max-steps 500]
 [--starts 3] [--polish] [--sky] [--core] [--force]``.
 """
 
@@ -126,7 +127,14 @@ def _fit_macro(q, args):
     for k in range(args.lens_light):  # extra concentric Sérsics, generic shapes
         comps.append({**base, "R_sersic": base["R_sersic"] * (0.3, 3.0, 0.1)[k % 3],
                       "n_sersic": 1.0 + 2.0 * (k % 2)})
-    init = q.start_params(multipoles=multipoles) if args.init == "published" else "generic"
+    if args.init == "published":
+        init = q.start_params(multipoles=multipoles)
+    elif args.init == "generic":
+        init = "generic"
+    else:  # an earlier fit of these data: its parameters (not a truth)
+        from jaxcab.fit.storage import load_result
+
+        init = {k: np.asarray(v) for k, v in load_result(args.init)[0].params.items()}
     t0 = time.time()
     macro = jaxcab.fit_macromodel(
         q.observation, args.model, init=init, lens_light=comps, satellite=q.satellite(),
@@ -324,7 +332,8 @@ def main() -> None:
     ap.add_argument("--root", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=Path("examples/results/real_quads"))
     ap.add_argument("--cab", type=int, default=30, help="CAB residual resamplings (0: none)")
-    ap.add_argument("--init", choices=("published", "generic"), default="published")
+    ap.add_argument("--init", default="published",
+                    help="published, generic, or the path of an earlier fit's macro.npz")
     ap.add_argument("--model", choices=("epl_shear", "epl_shear_multipoles"),
                     default="epl_shear_multipoles")
     ap.add_argument("--lens-light", type=int, default=0,
@@ -344,6 +353,9 @@ def main() -> None:
     unknown = [name for name in args.lenses if not (root / name).is_dir()]
     if unknown:
         raise SystemExit(f"no lens folder {unknown} under {root}")
+    if args.init not in ("published", "generic") and not Path(args.init).is_file():
+        raise SystemExit(f"--init must be published, generic or an existing macro.npz, got "
+                         f"{args.init!r}")
     enable_compilation_cache()
     for lens in args.lenses:
         folder = args.out / lens

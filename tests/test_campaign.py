@@ -110,9 +110,13 @@ def test_store_writes_whole_files_and_keeps_results(tmp_path):
     store.write_failure(ids[0], "late", "tb")  # never shadows a result
     assert store.failed_ids() == set()
     assert [t.id for t in store.pending()] == ids[1:]
-    assert not list((tmp_path / "c").rglob("*.tmp"))
+    assert not list((tmp_path / "c").rglob(".*.tmp*"))  # the atomic writes' temporary names
+    # a writer killed before its rename leaves a hidden temporary file: not a result, not bad
+    (tmp_path / "c" / "results" / f".{ids[1]}.json.0badf00d.tmp.json").write_text('{"id": 1}')
+    (tmp_path / "c" / "failures" / f".{ids[2]}.json.0badf00d.tmp.json").write_text("{")
     again = Store.create(tmp_path / "c", spec)  # reopening keeps everything
     assert again.done_ids() == {ids[0]} and [t.id for t in again.tasks] == ids
+    assert not again.bad_results() and again.failed_ids() == set()
     assert again.status() == {"total": 3, "done": 1, "failed": 0, "pending": 2}
     with pytest.raises(ValueError, match="not a campaign folder"):
         Store(tmp_path / "nothing")

@@ -160,12 +160,17 @@ class Store:
     def _path(self, sub: str, task_id: str) -> Path:
         return self.root / sub / f"{check_task_id(task_id)}.json"
 
+    def _files(self, sub: str) -> list[Path]:
+        """The record files of ``sub``, sorted; not the hidden temporary files of a write
+        that was killed before its rename (``jaxcab._atomic``: ``.NAME.XXXX.tmp.json``)."""
+        return sorted(p for p in (self.root / sub).glob("*.json") if not p.name.startswith("."))
+
     def _ids(self, sub: str) -> set[str]:
-        return {p.stem for p in (self.root / sub).glob("*.json")}
+        return {p.stem for p in self._files(sub)}
 
     def _readable(self) -> tuple[set[str], list[Path]]:
         good, bad = set(), []
-        for p in sorted((self.root / "results").glob("*.json")):
+        for p in self._files("results"):
             try:
                 ok = isinstance(_read_json(p), dict)
             except ValueError:
