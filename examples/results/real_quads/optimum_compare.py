@@ -5,8 +5,9 @@ same data: -log L (imaging + the 5 mas image-position term), the set-up's prior 
 their sum (the fit's loss without its weak start prior, which depends on the start).
 A previous optimum that scores lower than the new one would mean the new fit missed it.
 
-Usage: ``python examples/results/real_quads/optimum_compare.py COMMIT [LENS ...] >
-optimum_compare.txt`` (the new fits: ``examples/results/real_quads/LENS/macro.npz``).
+Usage: ``python examples/results/real_quads/optimum_compare.py COMMIT [LENS[:EXTRA.npz] ...]
+>> optimum_compare.txt`` (the new fits: ``examples/results/real_quads/LENS/macro.npz``;
+``EXTRA.npz``: one more fit of that lens to score the same way).
 """
 
 import subprocess
@@ -40,7 +41,8 @@ def score(inp, setup, params) -> tuple[float, float]:
 def main(argv: list[str]) -> None:
     commit, lenses = argv[0], argv[1:] or list(SHARED_LENSES)
     root = find_real_quads(Path(__file__).parents[2] / "real_quads.py")
-    for lens in lenses:
+    for entry in lenses:
+        lens, _, extra = entry.partition(":")
         inp = fit_inputs(load_real_quad(root / lens).observation)
         new, _, _ = load_result(RESULTS / lens / "macro.npz")
         with tempfile.TemporaryDirectory() as tmp:
@@ -51,11 +53,13 @@ def main(argv: list[str]) -> None:
             old, _, _ = load_result(old_path)
         print(f"== {lens}: new fit's set-up: sky {new.model.sky}, sersic_core "
               f"{new.model.sersic_core:.4f}, satellite_core {new.model.satellite_core:.4f}")
-        rows = (("new fit", new.params), (f"fit of {commit[:7]}", old.params))
+        rows = [("new fit", new.params), (f"fit of {commit[:7]}", old.params)]
+        if extra:
+            rows.append((extra, load_result(extra)[0].params))
         for label, params in rows:
             nll, pen = score(inp, new.model, params)
             p = params
-            print(f"  {label:16s}: -log L {nll:9.2f}  prior {pen:7.2f}  sum {nll + pen:9.2f}"
+            print(f"  {label}: -log L {nll:9.2f}  prior {pen:7.2f}  sum {nll + pen:9.2f}"
                   f"   (theta_E {float(p['theta_E']):.4f}, gamma "
                   f"{float(p['t']) + 1.0:.3f}, gamma_ext "
                   f"{float(np.hypot(*np.asarray(p['gamma_ext']))):.3f})")
