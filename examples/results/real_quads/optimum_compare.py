@@ -38,6 +38,15 @@ def score(inp, setup, params) -> tuple[float, float]:
     return float(-res.log_likelihood), float(setup.penalty(u, u, p))
 
 
+def committed_result(commit: str, path: Path):
+    """:func:`load_result` of ``path`` as it was at ``commit`` (``git show``)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / path.name
+        copy.write_bytes(subprocess.run(["git", "show", f"{commit}:{path}"], check=True,
+                                        capture_output=True).stdout)
+        return load_result(copy)[0]
+
+
 def main(argv: list[str]) -> None:
     commit, lenses = argv[0], argv[1:] or list(SHARED_LENSES)
     root = find_real_quads(Path(__file__).parents[2] / "real_quads.py")
@@ -45,12 +54,7 @@ def main(argv: list[str]) -> None:
         lens, _, extra = entry.partition(":")
         inp = fit_inputs(load_real_quad(root / lens).observation)
         new, _, _ = load_result(RESULTS / lens / "macro.npz")
-        with tempfile.TemporaryDirectory() as tmp:
-            old_path = Path(tmp) / "macro.npz"
-            old_path.write_bytes(subprocess.run(
-                ["git", "show", f"{commit}:{RESULTS / lens / 'macro.npz'}"],
-                check=True, capture_output=True).stdout)
-            old, _, _ = load_result(old_path)
+        old = committed_result(commit, RESULTS / lens / "macro.npz")
         print(f"== {lens}: new fit's set-up: sky {new.model.sky}, sersic_core "
               f"{new.model.sersic_core:.4f}, satellite_core {new.model.satellite_core:.4f}")
         rows = [("new fit", new.params), (f"fit of {commit[:7]}", old.params)]

@@ -5,27 +5,20 @@ Usage: ``python examples/results/real_quads/satellite_light_lock.py > satellite_
 (needs git and the shared real_quads folder).
 """
 
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
+from optimum_compare import RESULTS, committed_result  # this folder's
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit._inputs import fit_inputs
-from jaxcab.fit.storage import load_result
 from jaxcab.io.real_quads import find_real_quads, load_real_quad
 
 COMMIT, LENS = "8a1e72c", "PSJ1606-2333"
 
 
 def main() -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "cab.npz"
-        path.write_bytes(subprocess.run(
-            ["git", "show", f"{COMMIT}:examples/results/real_quads/{LENS}/cab.npz"],
-            check=True, capture_output=True).stdout)
-        r, _, _ = load_result(path)
+    r = committed_result(COMMIT, RESULTS / LENS / "cab.npz")
     q = load_real_quad(find_real_quads(Path(__file__).parents[2] / "real_quads.py") / LENS)
     problem = fit_inputs(q.observation).problem
     xs, ys = np.asarray(problem.x).ravel(), np.asarray(problem.y).ravel()
