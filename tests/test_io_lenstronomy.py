@@ -241,6 +241,7 @@ def test_shift_handling():
         (["SIS", "SIS"], [dict(theta_E=1.0)], "entries"),
         (["EPL"], [dict(theta_E=1.0, gamma=3.5, e1=0.0, e2=0.0)], "EPL.t"),
         (["NIE"], [dict(theta_E=1.0, e1=0.1, e2=0.0, s_scale=0.01)], "round NIE"),
+        (["NIE"], [dict(theta_E=1.0, e1=0.0, e2=0.0, s_scale=-0.01)], "SIS.core"),
         (
             ["CURVED_ARC_TAN_DIFF"],
             [

@@ -14,6 +14,7 @@ import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit._inputs import fit_inputs, truth_source
 from jaxcab.fit.macro import satellite_params
 from jaxcab.fit.setups import CABModel, MacroModel, macro_params, sample_core
+from jaxcab.lensing import ray_shoot
 from jaxcab.likelihood import log_likelihood
 from jaxcab.mocks import make_mock
 
@@ -97,8 +98,6 @@ def test_sersic_core_smooths_a_source_centred_on_a_traced_ray(setting):
     inp, p = setting
     setup = MacroModel(satellite=True, satellite_light=True)
     lens = setup.lens(p)
-    from jaxcab.lensing import ray_shoot
-
     bx, by = ray_shoot(lens, inp.problem.x[0], inp.problem.y[0])
     c = np.array([float(np.asarray(bx)[5, 7]), float(np.asarray(by)[5, 7])])
     p = {**p, "source_center": jnp.asarray(c), "n_sersic": jnp.asarray(4.0)}

@@ -210,8 +210,7 @@ def _lens_entry(name: str, kw: dict) -> LensProfile:
         if g("e1") != 0.0 or g("e2") != 0.0:
             raise ValueError(f"NIE with e1, e2 = {g('e1')}, {g('e2')}: only the round NIE (a "
                              "cored SIS, e1 = e2 = 0) has a jaxcab counterpart")
-        core = g("s_scale")
-        return SIS(g("theta_E"), *centre, core=core) if core > 0.0 else SIS(g("theta_E"), *centre)
+        return SIS(g("theta_E"), *centre, core=g("s_scale"))
     if name == "SHEAR":
         _zero_offset(kw, name, "Shear")
         g1, g2 = g("gamma1"), g("gamma2")

@@ -119,11 +119,12 @@ class Sersic(SingleAmplitudeLight):
 
     ``b_n`` (static, keyword-only): ``"exact"`` (default: R_sersic is exactly the half-light
     radius) or ``"approx"`` (lenstronomy's 1.9992 n - 0.3271, to match lenstronomy's values).
+    The approximation is off by 0.021 at n = 0.5 (0.6725 vs ln 2), 0.006 at n = 1 and under
+    1.5e-3 (2e-4 relative) for n >= 2; the flux inside R_sersic is then up to 1% off one half.
+
     ``core`` (static, keyword-only, arcsec, >= 0; default 0, the Sérsic): R² -> R² + core²,
     a soft core that makes the cusp of n > 1/2 smooth (no lenstronomy equivalent; the
     profile changes by O(core² / R²) outside it, so use one much smaller than a pixel).
-    The approximation is off by 0.021 at n = 0.5 (0.6725 vs ln 2), 0.006 at n = 1 and under
-    1.5e-3 (2e-4 relative) for n >= 2; the flux inside R_sersic is then up to 1% off one half.
     """
 
     amp: float = eqx.field(converter=as_float)

@@ -34,17 +34,19 @@ class SIS(LensProfile):
         check_range("center_y", self.center_y, owner="SIS")
         check_core("SIS", self.core)
 
-    def _r(self, x, y):
+    def _offsets(self, x, y):
         x, y = _broadcast(x, y)
-        dx, dy = x - self.center_x, y - self.center_y
+        return x - self.center_x, y - self.center_y
+
+    def _r(self, x, y):
+        dx, dy = self._offsets(x, y)
         r2 = dx**2 + dy**2
         ok = not_centre(r2)
         r = jnp.sqrt(jnp.where(ok, r2, 1.0))
         return dx, dy, r, ok
 
     def _cored(self, x, y):
-        x, y = _broadcast(x, y)
-        dx, dy = x - self.center_x, y - self.center_y
+        dx, dy = self._offsets(x, y)
         return dx, dy, jnp.sqrt(dx**2 + dy**2 + self.core**2)
 
     def deflection(self, x, y):
