@@ -1,7 +1,10 @@
 """The fits give the numbers recorded before the fit layer was restructured
 (``tests/data/same_numbers.json``, made by ``tests/data/make_same_numbers.py`` on the code of
 that time): log flux ratios of ``fit_macromodel``, ``fit_cab`` (3 realisations),
-``fisher_forecast`` and one campaign task, to 1e-10."""
+``fisher_forecast`` and one campaign task, to 1e-10. The CAB fits are compared to 1e-5 in
+log flux ratio (their σ is ~1e-2): they stop after 40 BFGS steps, where XLA's CPU code, which
+is compiled for the host's instruction set, moves the numbers by ~4e-7 between two CPU models
+with the same pinned packages."""
 
 import importlib.util
 import json
@@ -23,16 +26,19 @@ def mock():
     return make.mock()
 
 
-def _same(got, want, path=""):
+CAB_TOL = 1e-5
+
+
+def _same(got, want, path="", tol=1e-10):
     if isinstance(want, dict):
         assert set(got) == set(want), path
         for k in want:
-            _same(got[k], want[k], f"{path}.{k}")
+            _same(got[k], want[k], f"{path}.{k}", tol)
     elif want is None:
         assert got is None, path
     else:
         np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float),
-                                   rtol=1e-10, atol=1e-10, err_msg=path)
+                                   rtol=tol, atol=tol, err_msg=path)
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +47,7 @@ def cab_result(mock):
 
 
 def test_same_numbers_cab(mock, cab_result):
-    _same(make.cab(mock, cab_result), EXPECTED["cab"], "cab")
+    _same(make.cab(mock, cab_result), EXPECTED["cab"], "cab", CAB_TOL)
 
 
 def test_cab_fits_record_their_gradient_and_converged_means_small(cab_result):
