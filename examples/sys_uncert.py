@@ -55,6 +55,14 @@ ROWS = [
      100),
     ("c2.5-multipoles-noiseless-pmin700-tan3", dict(**NOISELESS, case="multipoles_physical",
                                                     cutout_size=50, cab="tan3"), 30),
+    # the source Sérsic with a soft core of a quarter pixel (fit_cab(sersic_core="auto")), so
+    # that its centre cannot lock onto a traced ray; same mocks as the rows without (paired).
+    # Written with --out examples/results/sys_uncert/core
+    ("c2.0-baseline-core", dict(**NO_POLISH, case="baseline", sersic_core="auto"), 30),
+    ("c2.0-baseline-noiseless-pmin700-core", dict(**NOISELESS, case="baseline",
+                                                  sersic_core="auto"), 100),
+    # mocks and fits at supersampling 3 (the 27-mock suite's): a ray every third of a pixel
+    ("c2.0-baseline-ss3", dict(**NO_POLISH, case="baseline", supersampling=3), 30),
     # the 25 mas row without noise (2.5" = 100 px cutouts: 4x the pixels of the 50 mas row)
     ("c2.5-multipoles-pix25-noiseless-pmin700", dict(**NOISELESS, case="multipoles_physical",
                                                      cutout_size=100, pixel_scale=0.025), 30),
@@ -102,16 +110,19 @@ def main() -> None:
 
 
 def _write_mocks(path: Path, cal) -> None:
-    """One line per mock: S_ij, the true |mu| and lambda_tan, certified, used."""
+    """One line per mock: S_ij, the true |mu| and lambda_tan, the fitted |mu|, certified,
+    used."""
     from jaxcab.stats import PAIR_LABELS
 
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["id", *[f"S_{p}" for p in PAIR_LABELS], *[f"mu_{i}" for i in range(4)],
-                    *[f"lambda_tan_{i}" for i in range(4)], "snr_arc", "certified", "used"])
+                    *[f"lambda_tan_{i}" for i in range(4)], *[f"mu_fit_{i}" for i in range(4)],
+                    "snr_arc", "certified", "used"])
         for k, tid in enumerate(cal.ids):
             w.writerow([tid, *cal.errors[k], *cal.mu_true[k], *cal.lambda_tan_true[k],
-                        cal.snr_arc[k], bool(cal.certified[k]), bool(cal.used[k])])
+                        *cal.mu_fit[k], cal.snr_arc[k], bool(cal.certified[k]),
+                        bool(cal.used[k])])
 
 
 def _write(out: Path, table: list[dict]) -> None:

@@ -62,6 +62,25 @@ def test_the_spec_it_runs():
         parse_spec(calibration_spec(solver="adam"))
 
 
+def test_the_sersic_core_option_of_the_spec():
+    bare = parse_spec(calibration_spec(n_mocks=1)).tasks[0]
+    auto = parse_spec(calibration_spec(n_mocks=1, sersic_core="auto")).tasks[0]
+    num = parse_spec(calibration_spec(n_mocks=1, sersic_core=0.003)).tasks[0]
+    assert bare.fit["cab_sersic_core"] == 0.0
+    # the default stays out of the task id: the committed row's first mock keeps its id
+    row = parse_spec(calibration_spec(n_mocks=1, polish="none")).tasks[0]
+    assert row.id.endswith("-seed0-9b2919f127")
+    assert auto.fit["cab_sersic_core"] == "auto" and num.fit["cab_sersic_core"] == 0.003
+    assert len({bare.id, auto.id, num.id}) == 3 and "coreauto" in auto.group
+    for bad in ("big", -0.01, True):
+        text = calibration_spec(n_mocks=1).replace(
+            'cab_images = "noisy"', f"cab_images = \"noisy\"\ncab_sersic_core = "
+            f"{bad if not isinstance(bad, str) else repr(bad)}".replace("True", "true")
+            .replace("'", '"'))
+        with pytest.raises(ValueError, match="cab_sersic_core must be"):
+            parse_spec(text)
+
+
 def test_plot(tmp_path):
     cal = calibration_from_results([_record(i, np.full(6, 0.01 * i)) for i in range(3)])
     cal.plot_vs_magnification(tmp_path / "s.png")

@@ -52,8 +52,9 @@ class Calibration:
     ``errors`` (n, 6): S = F_true - F_hat (NaN where the fit failed); ``certified`` (n,):
     the fit ended at a certified optimum (:mod:`jaxcab.fit.certify`; all False when the
     fits were not certified); ``converged`` (n,); ``mu_true`` (n, 4) signed point-source
-    magnifications and ``lambda_tan_true`` (n, 4) of the smooth lens; ``snr_arc`` (n,);
-    ``ids`` the task ids. ``sigma_s``, ``c``, ``pcc``, ``pcc_12`` (module docstring) over the
+    magnifications and ``lambda_tan_true`` (n, 4) of the smooth lens; ``mu_fit`` (n, 4) the
+    fitted CAB's |mu| (NaN where not recorded); ``snr_arc`` (n,); ``ids`` the task ids.
+    ``sigma_s``, ``c``, ``pcc``, ``pcc_12`` (module docstring) over the
     ``used`` fits (certified ones if the fits were certified, else converged ones);
     ``sigma_mad``: 1.4826 x the median |S| about 0 (robust to the tails); ``settings``."""
 
@@ -65,6 +66,7 @@ class Calibration:
     snr_arc: np.ndarray
     ids: tuple[str, ...]
     settings: dict
+    mu_fit: np.ndarray | None = None
 
     @property
     def used(self) -> np.ndarray:
@@ -218,7 +220,9 @@ def calibration_from_results(results: list[dict], settings: dict | None = None) 
         lambda_tan_true=np.array([r.get("lambda_tan_true", [np.nan] * 4) for r in rows],
                                  float),
         snr_arc=np.array([r["snr_arc"] for r in rows], float),
-        ids=tuple(r["id"] for r in rows), settings=settings)
+        ids=tuple(r["id"] for r in rows), settings=settings,
+        mu_fit=np.array([(r["fits"]["cab"].get("magnifications") or [[np.nan] * 4])[0]
+                         for r in rows], float))
 
 
 def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, *,
@@ -226,12 +230,15 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
                      cab: str = "sie", p_min: float = 5e5, supersampling: int = 1,
                      images: str = "noisy", solver: str = "bfgs", max_steps: int = 1000,
                      certify: bool = True, polish: str = "levenberg_marquardt",
-                     source_size_scale: float = 1.0, name: str = "calibration") -> str:
+                     source_size_scale: float = 1.0, sersic_core: float | str = 0.0,
+                     name: str = "calibration") -> str:
     """The campaign spec (TOML text) of :func:`calibrate_systematics`'s arguments."""
     n_pix = int(round(200 * 0.05 / pixel_scale))
     label = (f"c{cutout_size * pixel_scale:g}-psf{psf_sigma * 1e3:g}-pix{pixel_scale * 1e3:g}"
              f"-{case}-{cab}-pmin{p_min:g}-{images}"
-             + ("" if source_size_scale == 1.0 else f"-size{source_size_scale:g}"))
+             + ("" if source_size_scale == 1.0 else f"-size{source_size_scale:g}")
+             + ("" if sersic_core == 0.0 else
+                f"-core{sersic_core if isinstance(sersic_core, str) else f'{sersic_core:g}'}"))
     return "\n".join([
         f'name = "{name}"',
         f'description = "CAB systematics calibration ({label})"',
@@ -246,6 +253,8 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
         f'solver = "{solver}"',
         f'polish = "{polish}"',
         f'cab_images = "{images}"',
+        *([] if sersic_core == 0.0 else
+          [f"cab_sersic_core = {sersic_core!r}".replace("'", '"')]),
         # no budget enters a calibration's numbers; pinned so that the task ids do not move
         # with the library's default budget
         "sigma_s = 0.03",
@@ -274,7 +283,8 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
                           supersampling: int = 1, images: str = "noisy", solver: str = "bfgs",
                           max_steps: int = 1000, certify: bool = True,
                           polish: str = "levenberg_marquardt", source_size_scale: float = 1.0,
-                          out: str | Path | None = None, client=None, n_workers: int = 1,
+                          sersic_core: float | str = 0.0, out: str | Path | None = None,
+                          client=None, n_workers: int = 1,
                           progress: bool = True) -> Calibration:
     """Calibrate the CAB's systematic error for a set-up (module docstring): ``n_mocks``
     high-SNR mocks of ``case`` (``"baseline"``, ``"multipoles_physical"``, ``"subhalo"``:
@@ -282,8 +292,9 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     with ``cutout_size`` (pixels), ``pixel_scale`` (arcsec; the frame keeps 10" a side),
     ``psf_sigma`` (arcsec), ``supersampling``, hosts scaled in size by ``source_size_scale``;
     each fitted once by the CAB deflector ``cab`` (``"sie"`` | ``"sis"`` | ``"tan3"``)
-    from the true CAB quantities with ``solver`` and ``max_steps``,
-    then ``polish`` (a least-squares method, or ``"none"``) where that stopped with a large
+    from the true CAB quantities with ``solver`` and ``max_steps`` and the source Sérsic's
+    soft core ``sersic_core`` (:func:`~jaxcab.fit.cab.fit_cab`'s), then ``polish`` (a
+    least-squares method, or ``"none"``) where that stopped with a large
     gradient (:class:`~jaxcab.fit.optimise.BFGSOptions`), certified (``certify``).
     ``images``: ``"noisy"`` (one noise realisation) or
     ``"noiseless"`` (the mock's model, the data's variance: the bias alone). ``out``: the
@@ -294,7 +305,7 @@ def calibrate_systematics(case: str = "baseline", n_mocks: int = 100, seed: int 
     kw = dict(cutout_size=cutout_size, pixel_scale=pixel_scale, psf_sigma=psf_sigma, cab=cab,
               p_min=p_min, supersampling=supersampling, images=images, solver=solver,
               max_steps=max_steps, certify=certify, polish=polish,
-              source_size_scale=source_size_scale)
+              source_size_scale=source_size_scale, sersic_core=sersic_core)
     spec = parse_spec(calibration_spec(case, n_mocks, seed, **kw))
     out = Path("calibrations") / spec.tasks[0].group if out is None else Path(out)
     run_campaign(spec, out, client=client, n_workers=n_workers, progress=progress)

@@ -82,13 +82,15 @@ FIT_DEFAULTS: dict[str, Any] = dict(
                             # with a large gradient (BFGSOptions.polish)
     cab_images="noisy",     # "noisy" (noise realisations) | "noiseless" (the mock's model,
                             # the data's variance: the bias alone, for calibrations)
+    cab_sersic_core=0.0,    # the CAB's Sérsic soft core: arcsec >= 0 | "auto" (a quarter of a
+                            # sample: jaxcab.fit.setups.sample_core)
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
 #: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
 _LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size", "cab_deflector", "certify",
-              "solver", "cab_images", "polish")
+              "solver", "cab_images", "polish", "cab_sersic_core")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -207,6 +209,11 @@ def _check_fit(fit: dict, where: str) -> dict:
             raise ValueError(f"{where}: fit.{key} must be one of {allowed}, got {out[key]!r}")
     if not isinstance(out["certify"], bool):
         raise ValueError(f"{where}: fit.certify must be true or false, got {out['certify']!r}")
+    core = out["cab_sersic_core"]
+    if not (core == "auto" or (isinstance(core, int | float) and not isinstance(core, bool)
+                               and math.isfinite(core) and core >= 0)):
+        raise ValueError(f"{where}: fit.cab_sersic_core must be a number >= 0 (arcsec) or "
+                         f"\"auto\", got {core!r}")
     for key in ("sigma_s", "pcc"):
         v = out[key]
         if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)

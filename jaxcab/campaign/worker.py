@@ -103,6 +103,7 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
                 sample_options=_nuts_options(fit), sigma_s=sigma_s, c=c,
                 exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
                 n_max=fit["cab_n_max"], cab=fit["cab_deflector"], certify=fit["certify"],
+                sersic_core=fit["cab_sersic_core"],
                 solver=solver_options(fit["solver"], max_steps=fit["max_steps"],
                                       polish=None if fit["polish"] == "none"
                                       else LeastSquaresOptions(method=fit["polish"])))
@@ -125,7 +126,7 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
             "grad_norm": _list(r.grad_norm), "hess_min": _list(r.hess_min),
             "hess_max": _list(r.hess_max), "certified": _list(r.certified),
             "deflector": r.model.deflector, "solver": fit["solver"], "polish": fit["polish"],
-            "images": fit["cab_images"],
+            "images": fit["cab_images"], "sersic_core": r.model.sersic_core,
             "magnifications": np.asarray(jax.vmap(r.model.magnifications)(
                 {k: np.asarray(v) for k, v in r.params.items()})).tolist(),
             "time_s": time.perf_counter() - t0}

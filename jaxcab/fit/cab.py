@@ -31,6 +31,7 @@ from jaxcab.fit.optimise import max_steps_option, minimise
 from jaxcab.fit.resample import residual_realizations
 from jaxcab.fit.results import CABResult, FitResult, NotConvergedError
 from jaxcab.fit.sample import sample_posterior
+from jaxcab.fit.setups import core_option
 from jaxcab.fit.uncertainty import DEFAULT_SIGMA_S, cab_laplace, cab_uncertainty
 from jaxcab.observation import Observation
 from jaxcab.stats import geometric_median
@@ -54,6 +55,7 @@ def fit_cab(
     exclude=None,
     n_max: int | None = None,
     cab: str | None = None,
+    sersic_core: float | str | None = None,
     certify: bool = False,
     **minimise_options: Any,
 ) -> CABResult:
@@ -84,7 +86,11 @@ def fit_cab(
     ``"sie"`` (SIE + MST, paper Eq. CAB_SIE+MST), ``"sis"`` (SIS + MST: dtan_lambda_tan =
     0) or ``"tan3"`` (SIE + MST with free 2nd and 3rd tangential derivatives of lambda_tan,
     :class:`~jaxcab.mass.curved_arc_tan3.CurvedArcTan3`); None (default): the init's (a
-    ``(CABModel, params)`` start keeps its own, any other start is ``"sie"``). ``certify``:
+    ``(CABModel, params)`` start keeps its own, any other start is ``"sie"``).
+    ``sersic_core``: the soft core of the source's (and lens light's) Sérsic, arcsec, or
+    ``"auto"`` (:func:`~jaxcab.fit.setups.sample_core`: a quarter of a sample, which keeps the
+    source centre from locking onto a traced ray); None (default): the init's (a
+    :class:`FitResult`'s or a ``(CABModel, params)`` pair's own; the truth: no core). ``certify``:
     certify each realisation's best fit (:func:`~jaxcab.fit.certify.certify`: gradient and
     Hessian, 2 n gradient calls each);
     ``converged`` then also needs a positive-definite Hessian. Other keywords go to
@@ -127,6 +133,8 @@ def fit_cab(
         setup = dataclasses.replace(setup, n_max=n_max)
     if cab is not None and cab != setup.deflector:
         setup, params0 = setup.with_deflector(cab, params0)
+    if sersic_core is not None:
+        setup = dataclasses.replace(setup, sersic_core=core_option(sersic_core, problem))
     opt = minimise(setup, problem, data, params0, n_starts=n_starts,
                    key=jax.random.PRNGKey(seed),
                    **max_steps_option(max_steps, minimise_options, 300), **minimise_options)

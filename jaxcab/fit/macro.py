@@ -27,6 +27,7 @@ from jaxcab.fit.sample import NUTSOptions, sample_posterior
 from jaxcab.fit.setups import (
     CABModel,
     MacroModel,
+    core_option,
     lens_light_params,
     macro_params,
     sample_core,
@@ -92,18 +93,6 @@ def satellite_params(satellite) -> tuple[dict, bool, float | None]:
         out.update(satellite_light_R_sersic=jnp.asarray(v["R_sersic"], jnp.float64),
                    satellite_light_n_sersic=jnp.asarray(v["n_sersic"], jnp.float64))
     return out, with_light, core
-
-
-def core_option(core, problem) -> float:
-    """A ``sersic_core`` option in arcsec: a number >= 0 as is, ``"auto"``
-    :func:`~jaxcab.fit.setups.sample_core` of ``problem``; ``ValueError`` otherwise."""
-    if isinstance(core, str):
-        if core != "auto":
-            raise ValueError(f"sersic_core must be a number >= 0 (arcsec) or 'auto', got "
-                             f"{core!r}")
-        return sample_core(problem)
-    check_core("sersic", core)
-    return float(core)
 
 
 def fit_macromodel(

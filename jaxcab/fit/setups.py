@@ -137,6 +137,19 @@ def sample_core(problem) -> float:
     :class:`~jaxcab.likelihood.problem.CutoutProblem`), in arcsec."""
     return CORE_SAMPLES * problem.pixel_scale / problem.supersampling
 
+
+def core_option(core, problem) -> float:
+    """A ``sersic_core`` option in arcsec: a number >= 0 as is, ``"auto"``
+    :func:`sample_core` of ``problem``; ``ValueError`` otherwise."""
+    if isinstance(core, str):
+        if core != "auto":
+            raise ValueError(f"sersic_core must be a number >= 0 (arcsec) or 'auto', got "
+                             f"{core!r}")
+        return sample_core(problem)
+    check_core("sersic", core)
+    return float(core)
+
+
 #: the parameters of a satellite's light (:func:`build_satellite_light`)
 SATELLITE_LIGHT_KEYS = ("satellite_center", "satellite_light_R_sersic",
                         "satellite_light_n_sersic")
