@@ -54,6 +54,19 @@ def test_certify_at_the_start_and_at_the_optimum(mock, objective):
         certify(obj, data, u0, np.eye(3))
 
 
+def test_autodiff_and_difference_hessians_agree_on_a_mock(objective):
+    """On a mock (no ill-conditioned amplitude solve) the two Hessians of the certificate
+    agree; the autodiff one is the default."""
+    obj, data, u0 = objective
+    u = u0 + 0.01 * jnp.cos(jnp.arange(u0.size))
+    ad, fd = certify(obj, data, u), certify(obj, data, u, hessian="fd")
+    assert ad.loss == fd.loss and ad.grad_norm == fd.grad_norm
+    np.testing.assert_allclose(ad.hess_max, fd.hess_max, rtol=1e-4)
+    np.testing.assert_allclose(ad.hess_min, fd.hess_min, rtol=1e-3, atol=1e-4)
+    with pytest.raises(ValueError, match="hessian must be one of"):
+        certify(obj, data, u, hessian="bfgs")
+
+
 @pytest.mark.slow
 def test_least_squares_solver_from_the_bfgs_optimum_certifies_it(mock):
     """LM started at BFGS's optimum converges and certifies; it may only lower the loss (BFGS

@@ -121,6 +121,13 @@ def value_and_grad(objective: Objective, u, data: CutoutData):
     return jax.value_and_grad(objective)(u, data)
 
 
+@eqx.filter_jit
+def hessian_vector_product(objective: Objective, u, v, data: CutoutData):
+    """``H(u) v`` (n,) of ``objective``'s loss, forward over reverse mode (compiled once per
+    structure): exact where central differences of the gradient drown in its round-off."""
+    return jax.jvp(lambda w: jax.grad(objective)(w, data), (u,), (v,))[1]
+
+
 def fd_hessian_of(grad_fn, u, step: float = 1e-4) -> np.ndarray:
     """Symmetrised Hessian of a function by central differences of its (compiled) gradient
     ``grad_fn(u) -> (n,)``: 2 n gradient calls."""
