@@ -134,3 +134,16 @@ def test_fit_cab_takes_a_sersic_core():
     r = fit_cab(m, images=images, sersic_core="auto", max_steps=3)
     assert r.model.sersic_core == sample_core(fit_inputs(m).problem) > 0
     assert fit_cab(m, images=images, max_steps=3).model.sersic_core == 0.0
+
+
+def test_sample_distances_see_a_source_centre_on_a_traced_ray(setting):
+    from jaxcab.fit.checks import sample_distances
+
+    inp, p = setting
+    setup = MacroModel(satellite=True, satellite_light=True)
+    bx, by = ray_shoot(setup.lens(p), inp.problem.x[1], inp.problem.y[1])
+    c = np.array([float(np.asarray(bx)[4, 9]), float(np.asarray(by)[4, 9])])
+    on = sample_distances(setup, inp.problem, {**p, "source_center": jnp.asarray(c)})
+    assert on.source < 1e-12 and np.isnan(on.lens_light)
+    off = sample_distances(setup, inp.problem, {**p, "source_center": jnp.asarray(c + 1e-4)})
+    assert 1e-6 < off.source <= np.hypot(1e-4, 1e-4) + 1e-15

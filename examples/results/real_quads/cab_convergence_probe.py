@@ -26,9 +26,10 @@ import numpy as np
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab.fit._inputs import fit_inputs
+from jaxcab.fit.checks import sample_distances
 from jaxcab.fit.storage import load_result
 from jaxcab.io.real_quads import find_real_quads, load_real_quad
-from jaxcab.lensing import magnification, ray_shoot
+from jaxcab.lensing import magnification
 
 LENSES = ("J1251+2935", "J0405-3308", "J0259-1635")
 
@@ -53,17 +54,8 @@ def cutout_lenses(result, k: int) -> list:
 def sersic_centre_distances(problem, result, k: int) -> tuple[float, float]:
     """(lens light's centre to the nearest sub-pixel centre, source centre to the nearest
     traced ray), arcsec (nan without lens light)."""
-    p = result.params
-    xs, ys = np.asarray(problem.x).ravel(), np.asarray(problem.y).ravel()
-    d_ll = float("nan")
-    if "lens_light_center" in p:
-        cx, cy = np.asarray(p["lens_light_center"][k]).ravel()[:2]
-        d_ll = float(np.hypot(xs - cx, ys - cy).min())
-    sx, sy = np.asarray(p["source_center"][k])
-    d_src = min(float(np.hypot(np.asarray(b[0]) - sx, np.asarray(b[1]) - sy).min())
-                for b in (ray_shoot(lc, problem.x[c], problem.y[c])
-                          for c, lc in enumerate(cutout_lenses(result, k))))
-    return d_ll, d_src
+    d = sample_distances(result.model, problem, {n: v[k] for n, v in result.params.items()})
+    return d.lens_light, d.source
 
 
 def past_critical(problem, result, k: int) -> list[float]:
