@@ -1,12 +1,15 @@
 """A variant of the CAB fit against the rows it varies, on the same high-SNR mocks: paired per
 mock (same seeds), from the per-mock tables of ``examples/sys_uncert.py``. Variants:
 ``tan3`` (free 2nd and 3rd tangential derivatives of lambda_tan against SIE + MST, issue 18)
-and ``core`` (the source Sérsic with a quarter-pixel soft core against none, issue 17).
+``core`` (the source Sérsic with a quarter-pixel soft core against none, issue 17) and ``ss3``
+(mocks and fits at supersampling 3 against 1).
 
     python examples/sys_uncert_pairs.py tan3 [--out examples/results/sys_uncert]
         [--pairs c2.0-baseline-noiseless-pmin700,...]
     python examples/sys_uncert_pairs.py core --variant-dir examples/results/sys_uncert/core \\
         --pairs c2.0-baseline,c2.0-baseline-noiseless-pmin700
+    python examples/sys_uncert_pairs.py ss3 --variant-dir examples/results/sys_uncert/ss3 \
+        --pairs c2.0-baseline
 
 Writes ``<variant>_vs_<base>.md`` and ``.csv`` into the variant's folder: per row, the mocks
 used by both, sigma_s by the paper's estimator (rms of S over the six pairs of every mock, then
@@ -25,7 +28,8 @@ import numpy as np
 from jaxcab.stats import PAIR_LABELS, systematic_covariance
 
 #: variant -> (label of the rows it varies, its description in the table head)
-VARIANTS = {"tan3": ("sie", "SIE+MST"), "core": ("no_core", "no core")}
+VARIANTS = {"tan3": ("sie", "SIE+MST"), "core": ("no_core", "no core"),
+            "ss3": ("ss1", "supersampling 1")}
 
 
 def _read(path: Path) -> dict[str, tuple[np.ndarray, bool]]:
