@@ -300,13 +300,30 @@ def test_cored_sersic_is_smooth_at_a_sample_on_its_centre():
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6)
     off = jnp.array([1e-6, 0.0])  # the coreless cusp: a slope that diverges at the centre
     assert float(jnp.abs(jax.grad(f)(off, 0.0)[0])) > 100 * float(jnp.abs(g[0]) + 1.0)
-    # outside the core the profile is the Sérsic to O(core² / R²)
+    # outside the core the profile is the Sérsic to O(core² / R_sersic²): to first order
+    # d ln I = -(b / 2n) u^(1/2n) (1/u - 1) core² / R_sersic², u = (R / R_sersic)²
     far = Sersic(1.0, 0.3, 4.0, 0.8, 0.2)
-    xs, ys = jnp.array([0.3, -0.6]), jnp.array([0.1, 0.4])
+    xs, ys = jnp.array([0.3, -0.6, 0.05]), jnp.array([0.1, 0.4, 0.02])
     cored = dataclasses.replace(far, core=core)
-    rel = np.abs(np.asarray(cored.surface_brightness(xs, ys) / far.surface_brightness(xs, ys)) - 1)
-    r = np.sqrt(np.asarray(far.elliptical_radius_squared(xs, ys))) * 0.3
-    assert np.all(rel < 2.0 * (core / r) ** 2)
+    rel = np.asarray(cored.surface_brightness(xs, ys) / far.surface_brightness(xs, ys)) - 1
+    u = np.asarray(far.elliptical_radius_squared(xs, ys))
+    first = -(float(far.b_n_value) / 8.0) * u**0.125 * (1.0 / u - 1.0) * (core / 0.3) ** 2
+    np.testing.assert_allclose(rel, first, rtol=0.05)
+
+
+def test_cored_sersic_stays_as_wide_as_its_core():
+    """However small R_sersic, the cored profile's half-maximum radius stays ~ core (n = 4:
+    about 0.67 core as R_sersic -> 0), so a fit cannot shrink it below the samples."""
+    core = 0.01
+    r = jnp.linspace(0.0, 0.05, 2001)
+
+    def half_width(r_sersic):
+        s = Sersic(1.0, r_sersic, 4.0, 1.0, 0.0, core=core)
+        i = np.asarray(s.surface_brightness(r, jnp.zeros_like(r)))
+        return float(np.asarray(r)[np.argmax(i < 0.5 * i[0])])
+
+    widths = [half_width(rs) for rs in (1e-6, 1e-4, 1e-3)]
+    assert min(widths) > 0.5 * core and max(widths) - min(widths) < 0.01 * core
 
 
 # ----------------------------------------------------------------------------- shapelets

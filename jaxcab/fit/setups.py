@@ -128,7 +128,7 @@ def _lens_light_transforms(n: int):
 #: or for the source a traced ray) is then smooth. Without one the gradient in its centre
 #: diverges there (Sérsic n > 1, SIS) and a fit locks onto the sample point. The satellite's
 #: deflection and shear at a distance r change by O(core / r) of its own, a Sérsic's light
-#: outside the core by O(core² / r²)
+#: by O(core² / R_sersic²) (:class:`~jaxcab.light.sersic.Sersic`)
 CORE_SAMPLES = 0.25
 
 

@@ -122,9 +122,11 @@ class Sersic(SingleAmplitudeLight):
     The approximation is off by 0.021 at n = 0.5 (0.6725 vs ln 2), 0.006 at n = 1 and under
     1.5e-3 (2e-4 relative) for n >= 2; the flux inside R_sersic is then up to 1% off one half.
 
-    ``core`` (static, keyword-only, arcsec, >= 0; default 0, the Sérsic): R² -> R² + core²,
-    a soft core that makes the cusp of n > 1/2 smooth (no lenstronomy equivalent; the
-    profile changes by O(core² / R²) outside it, so use one much smaller than a pixel).
+    ``core`` (static, keyword-only, arcsec, >= 0; default 0, the Sérsic): a soft core,
+    (R / R_sersic)² -> (R² + core²) / (R_sersic² + core²), that makes the cusp of n > 1/2
+    smooth and keeps the profile at least ~core wide however small R_sersic gets (no
+    lenstronomy equivalent; the profile changes by O(core² / R_sersic²), so use one much
+    smaller than a pixel).
     """
 
     amp: float = eqx.field(converter=as_float)
@@ -166,7 +168,10 @@ class Sersic(SingleAmplitudeLight):
     def _unit(self, x, y):
         u = self.elliptical_radius_squared(x, y)
         if self.core:
-            u = u + (self.core / self.R_sersic) ** 2
+            # softening R_sersic too: with R² -> R² + core² alone, R_sersic << core gives a
+            # peak narrower than the core (J0259's source, R_sersic = 8e-5" under a 0.01" one)
+            r2 = self.R_sersic**2
+            u = (u * r2 + self.core**2) / (r2 + self.core**2)
         # (R/R_s)^(1/n) = u^(1/2n): its derivative diverges at u = 0 for n > 1/2, so mask the
         # centre (value -> its limit 0, gradient there -> 0). u > 0 is safe in float64 down to
         # the smallest subnormal since 1/2n >= 1/16.
