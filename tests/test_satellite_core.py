@@ -121,19 +121,18 @@ def test_sersic_core_smooths_a_source_centred_on_a_traced_ray(setting):
     np.testing.assert_allclose(g, fd, rtol=5e-3)
 
 
-def test_fit_cab_takes_a_sersic_core():
+def test_fit_cab_takes_a_sersic_core(mock):
     """``fit_cab(sersic_core=)``: "auto" is a quarter sample, a bad value raises before any
     fitting, and the truth start has none by default."""
     from jaxcab.fit import fit_cab
+    from jaxcab.fit._init import cab_init
 
-    m = make_mock("baseline", "cross", 1e4, seed=3, theta_E=1.5, n_pix=90, cutout_size=16,
-                  supersampling=1, source="sersic", source_size_scale=0.3)
-    images = np.asarray(m.model)[None]
+    images = np.asarray(mock.model)[None]
     with pytest.raises(ValueError, match="sersic_core"):
-        fit_cab(m, images=images, sersic_core="big")
-    r = fit_cab(m, images=images, sersic_core="auto", max_steps=3)
-    assert r.model.sersic_core == sample_core(fit_inputs(m).problem) > 0
-    assert fit_cab(m, images=images, max_steps=3).model.sersic_core == 0.0
+        fit_cab(mock, images=images, sersic_core="big")
+    r = fit_cab(mock, images=images, sersic_core="auto", max_steps=3)
+    assert r.model.sersic_core == sample_core(fit_inputs(mock).problem) > 0
+    assert cab_init(mock, "truth")[0].sersic_core == 0.0
 
 
 def test_sample_distances_see_a_source_centre_on_a_traced_ray(setting):
