@@ -89,7 +89,8 @@ def fit_cab(
     ``(CABModel, params)`` start keeps its own, any other start is ``"sie"``).
     ``sersic_core``: the soft core of the source's (and lens light's) Sérsic, arcsec, or
     ``"auto"`` (:func:`~jaxcab.fit.setups.sample_core`: a quarter of a sample, which keeps the
-    source centre from locking onto a traced ray); None (default): the init's (a
+    source centre from locking onto a traced ray; on images of SNR_arc ~ 1e4 it is itself a
+    model error, ``examples/results/README.md`` §15); None (default): the init's (a
     :class:`FitResult`'s or a ``(CABModel, params)`` pair's own; the truth: no core). ``certify``:
     certify each realisation's best fit (:func:`~jaxcab.fit.certify.certify`: gradient and
     Hessian, 2 n gradient calls each);
