@@ -110,19 +110,19 @@ def main() -> None:
 
 
 def _write_mocks(path: Path, cal) -> None:
-    """One line per mock: S_ij, the true |mu| and lambda_tan, the fitted |mu|, certified,
-    used."""
+    """One line per mock: S_ij, the true |mu| and lambda_tan, the fitted |mu|, the smallest
+    whitened Hessian eigenvalue, certified, used."""
     from jaxcab.stats import PAIR_LABELS
 
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["id", *[f"S_{p}" for p in PAIR_LABELS], *[f"mu_{i}" for i in range(4)],
                     *[f"lambda_tan_{i}" for i in range(4)], *[f"mu_fit_{i}" for i in range(4)],
-                    "snr_arc", "certified", "used"])
+                    "hess_min", "snr_arc", "certified", "used"])
         for k, tid in enumerate(cal.ids):
             w.writerow([tid, *cal.errors[k], *cal.mu_true[k], *cal.lambda_tan_true[k],
-                        *cal.mu_fit[k], cal.snr_arc[k], bool(cal.certified[k]),
-                        bool(cal.used[k])])
+                        *cal.mu_fit[k], cal.hess_min[k], cal.snr_arc[k],
+                        bool(cal.certified[k]), bool(cal.used[k])])
 
 
 def _write(out: Path, table: list[dict]) -> None:

@@ -53,7 +53,8 @@ class Calibration:
     the fit ended at a certified optimum (:mod:`jaxcab.fit.certify`; all False when the
     fits were not certified); ``converged`` (n,); ``mu_true`` (n, 4) signed point-source
     magnifications and ``lambda_tan_true`` (n, 4) of the smooth lens; ``mu_fit`` (n, 4) the
-    fitted CAB's |mu| (NaN where not recorded); ``snr_arc`` (n,); ``ids`` the task ids.
+    fitted CAB's |mu| and ``hess_min`` (n,) the smallest whitened Hessian eigenvalue at the fit
+    (NaN where not recorded); ``snr_arc`` (n,); ``ids`` the task ids.
     ``sigma_s``, ``c``, ``pcc``, ``pcc_12`` (module docstring) over the
     ``used`` fits (certified ones if the fits were certified, else converged ones);
     ``sigma_mad``: 1.4826 x the median |S| about 0 (robust to the tails); ``settings``."""
@@ -67,6 +68,7 @@ class Calibration:
     ids: tuple[str, ...]
     settings: dict
     mu_fit: np.ndarray | None = None
+    hess_min: np.ndarray | None = None
 
     @property
     def used(self) -> np.ndarray:
@@ -222,7 +224,9 @@ def calibration_from_results(results: list[dict], settings: dict | None = None) 
         snr_arc=np.array([r["snr_arc"] for r in rows], float),
         ids=tuple(r["id"] for r in rows), settings=settings,
         mu_fit=np.array([(r["fits"]["cab"].get("magnifications") or [[np.nan] * 4])[0]
-                         for r in rows], float))
+                         for r in rows], float),
+        hess_min=np.array([(r["fits"]["cab"].get("hess_min") or [np.nan])[0] for r in rows],
+                          float))
 
 
 def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, *,
