@@ -37,6 +37,12 @@ def test_estimates_from_records_use_certified_fits_and_list_the_others():
     row = cal.summary(n_boot=50)
     assert row["n_certified"] == 19 and row["not_used"] == ["t3"]
     assert 0 < row["sigma_s_err"] < sig
+    # records without the fitted |mu| or the Hessian leave NaN; with them, their values
+    assert cal.mu_fit.shape == (20, 4) and np.all(np.isnan(cal.hess_min))
+    recs[0]["fits"]["cab"].update(magnifications=[[1.0, 2.0, 3.0, 4.0]], hess_min=[0.25],
+                                  hess_max=[2.0], loss=[1.0], grad_norm=[1e-3])
+    cal = calibration_from_results(recs)
+    assert cal.hess_min[0] == 0.25 and cal.mu_fit[0].tolist() == [1.0, 2.0, 3.0, 4.0]
 
 
 def test_failed_fits_are_not_used():
