@@ -1,6 +1,7 @@
 """What the scripts that revisit a calibration row share (``sys_uncert_polish.py``,
-``sys_uncert_profile.py``): the row's records and tasks, a task's mock and the images its fit
-was made on, and a CSV written a row at a time (an interrupted run keeps what it finished)."""
+``sys_uncert_profile.py``, ``sys_uncert_pairs.py``, ...): the row's records and tasks, a task's
+mock and the images its fit was made on, the per-mock tables of ``sys_uncert.py`` read back,
+and a CSV written a row at a time (an interrupted run keeps what it finished)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,21 @@ def task_mock_and_images(task):
     mock = task.mock.build()
     fit = {**FIT_DEFAULTS, **task.fit}
     return mock, cab_images(mock, fit, task.mock.seed), fit
+
+
+def read_mocks(path) -> list[dict]:
+    """The lines of a per-mock table of ``examples/sys_uncert.py``: ``seed`` (str, from the
+    id), ``S`` (6,), ``used`` (bool) and ``hess_min`` (NaN in tables that predate it)."""
+    import numpy as np
+
+    from jaxcab.stats import PAIR_LABELS
+
+    with open(path) as fh:
+        return [{"seed": row["id"].split("-seed")[1].split("-")[0],
+                 "S": np.array([float(row[f"S_{p}"]) for p in PAIR_LABELS]),
+                 "used": row["used"] == "True",
+                 "hess_min": float(row.get("hess_min") or "nan")}
+                for row in csv.DictReader(fh)]
 
 
 @contextlib.contextmanager

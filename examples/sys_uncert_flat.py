@@ -14,23 +14,19 @@ robust width 1.4826 median |S| over all used fits and over those not below ``--f
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
-from jaxcab.stats import PAIR_LABELS, systematic_covariance
+from jaxcab.stats import systematic_covariance
 
 
 def _rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """S (m, 6) and hess_min (m,) of the used fits of one per-mock table."""
-    s, h = [], []
-    with open(path) as fh:
-        for row in csv.DictReader(fh):
-            if row["used"] == "True":
-                s.append([float(row[f"S_{p}"]) for p in PAIR_LABELS])
-                h.append(float(row["hess_min"]))
-    return np.array(s), np.array(h)
+    from _calibration_rows import read_mocks
+
+    used = [m for m in read_mocks(path) if m["used"]]
+    return np.array([m["S"] for m in used]), np.array([m["hess_min"] for m in used])
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcab.stats import PAIR_LABELS, systematic_covariance
+from jaxcab.stats import systematic_covariance
 
 #: variant -> (label of the rows it varies, its description in the table head)
 VARIANTS = {"tan3": ("sie", "SIE+MST"), "core": ("no_core", "no core"),
@@ -34,13 +34,9 @@ VARIANTS = {"tan3": ("sie", "SIE+MST"), "core": ("no_core", "no core"),
 
 def _read(path: Path) -> dict[str, tuple[np.ndarray, bool]]:
     """seed-keyed S (6,) and used flag of one per-mock table (the id's hash differs by CAB)."""
-    out = {}
-    with open(path) as fh:
-        for row in csv.DictReader(fh):
-            seed = row["id"].split("-seed")[1].split("-")[0]
-            s = np.array([float(row[f"S_{p}"]) for p in PAIR_LABELS])
-            out[seed] = (s, row["used"] == "True")
-    return out
+    from _calibration_rows import read_mocks
+
+    return {m["seed"]: (m["S"], m["used"]) for m in read_mocks(path)}
 
 
 def main() -> None:

@@ -258,7 +258,7 @@ def calibration_spec(case: str = "baseline", n_mocks: int = 100, seed: int = 0, 
         f'polish = "{polish}"',
         f'cab_images = "{images}"',
         *([] if sersic_core == 0.0 else
-          [f"cab_sersic_core = {sersic_core!r}".replace("'", '"')]),
+          [f"cab_sersic_core = {json.dumps(sersic_core)}"]),
         # no budget enters a calibration's numbers; pinned so that the task ids do not move
         # with the library's default budget
         "sigma_s = 0.03",

@@ -152,6 +152,11 @@ def _check_keys(table: dict, allowed: set, where: str) -> None:
         raise ValueError(f"{where}: unknown key(s) {bad}; allowed: {sorted(allowed)}")
 
 
+def _non_negative(v) -> bool:
+    """``v`` is a finite number >= 0 (not a bool)."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+
+
 def _check_fit(fit: dict, where: str) -> dict:
     _check_keys(fit, set(FIT_DEFAULTS), f"{where} [fit]")
     out = {**FIT_DEFAULTS, **fit}
@@ -210,14 +215,12 @@ def _check_fit(fit: dict, where: str) -> dict:
     if not isinstance(out["certify"], bool):
         raise ValueError(f"{where}: fit.certify must be true or false, got {out['certify']!r}")
     core = out["cab_sersic_core"]
-    if not (core == "auto" or (isinstance(core, int | float) and not isinstance(core, bool)
-                               and math.isfinite(core) and core >= 0)):
+    if not (core == "auto" or _non_negative(core)):
         raise ValueError(f"{where}: fit.cab_sersic_core must be a number >= 0 (arcsec) or "
                          f"\"auto\", got {core!r}")
     for key in ("sigma_s", "pcc"):
         v = out[key]
-        if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                and 0 <= v and (key == "sigma_s" or v <= 1)):
+        if not (_non_negative(v) and (key == "sigma_s" or v <= 1)):
             raise ValueError(f"{where}: fit.{key} must be a finite number >= 0 (pcc <= 1), "
                              f"got {v!r}")
     return out

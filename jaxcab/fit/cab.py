@@ -93,7 +93,7 @@ def fit_cab(
     model error, ``examples/results/README.md`` §15); None (default): the init's (a
     :class:`FitResult`'s or a ``(CABModel, params)`` pair's own; the truth: no core). ``certify``:
     certify each realisation's best fit (:func:`~jaxcab.fit.certify.certify`: gradient and
-    Hessian, 2 n gradient calls each);
+    Hessian, n Hessian-vector products each);
     ``converged`` then also needs a positive-definite Hessian. Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise` (``solver=``, or the fields of
     :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``). ``TypeError``
