@@ -96,7 +96,8 @@ def fit_cab(
     Hessian, n Hessian-vector products each);
     ``converged`` then also needs a positive-definite Hessian. Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise` (``solver=``, or the fields of
-    :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``). ``TypeError``
+    :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``; e.g.
+    ``warm_start=True``: the other realisations start from the first's fit). ``TypeError``
     unless ``mock_or_data`` is a Mock or an Observation; ``ValueError`` for blank or
     constant images; :class:`~jaxcab.fit.results.NotConvergedError` when sampling is asked
     for and no realisation converged.

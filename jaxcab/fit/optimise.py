@@ -14,7 +14,8 @@ optimiser therefore works in whitened coordinates ``z``, ``u = u_c + T z`` with
 ``T = V diag(1/sqrt(w_i))`` from the eigen-decomposition ``H = V diag(w) V^T`` of the loss
 Hessian at the initial guess ``u_c`` (on one data set, shared by all realisations; ``|w|``
 floored at ``1e-10 max|w|`` and ``1 / prior_width²``; by central differences of the
-gradient, :func:`fd_hessian`). One unit of ``z`` is then about one
+gradient, evaluated by the fit's own compiled program: :func:`evaluated_hessian`). One unit
+of ``z`` is then about one
 standard deviation, so BFGS's step control and ``atol`` are in units of sigma.
 
 Multi-start (:func:`make_starts`): start 0 is the guess; the others move the source scale
@@ -28,7 +29,10 @@ a :class:`BFGSOptions` (tolerances, steps, the convergence test, the loop's batc
 :class:`LeastSquaresOptions` (Levenberg-Marquardt, dogleg or Gauss-Newton on the residual
 vector :meth:`Objective.residuals`, same fields).
 
-Convergence: ``optx.minimise(..., throw=False)``; a fit is ``converged`` iff its optimistix
+Convergence: optimistix's solver steps in a loop of this module (:func:`_solve`, step for
+step ``optx.minimise(..., throw=False)``) whose step limit is a traced per-fit budget, so one
+compiled call serves the first run, the screen, the restarts and the warm start, and a fit
+given no steps costs one evaluation. A fit is ``converged`` iff its optimistix
 result is ``RESULTS.successful`` (a run stopped by ``max_steps`` or a failed line search is
 not), its final loss is finite, and the norm of its whitened gradient at the end
 (``grad_norm``, recorded for every fit) is at most ``gtol``. optimistix's BFGS stops on a
@@ -36,7 +40,8 @@ Cauchy test of the step and the loss change, not on the gradient, and can stop o
 when its inverse-Hessian estimate is poor; a fit that stopped "successfully" with a large
 gradient is restarted (``restarts`` times, a fresh BFGS from where it stopped, the same
 compiled call). Nothing is dropped or hidden: every start and realisation keeps its loss,
-steps, gradient norm and flag.
+steps, gradient norm and flag; starts stopped by the screen (``BFGSOptions.screen_steps``)
+are flagged in ``Optimisation.screened``.
 """
 
 # jaxtyping shape strings are not Python expressions (jaxtyping FAQ: ignore F722).
@@ -174,6 +179,8 @@ class _Batch(eqx.Module):
     success: Array
     grad_norm: Array
     num_steps: Array
+    budget_hit: Array
+    grad: Array
 
 
 #: how many times the batched minimiser has been traced (= compiled), per model class: a fit
@@ -186,12 +193,55 @@ _SOLVERS = dict(zip(SOLVERS, (optx.BFGS, optx.LevenbergMarquardt, optx.Dogleg,
                               optx.GaussNewton), strict=True))
 
 
+def _solve(fn, solver, y0: Float[Array, " n"], args, budget, options=None):
+    """``(y, state, result, num_steps)``: optimistix's iteration of ``solver`` on ``fn(y,
+    args)`` (a scalar loss for a minimiser, a residual vector for a least-squares solver)
+    from ``y0``, step for step that of ``optx.minimise`` / ``optx.least_squares`` with
+    ``throw=False`` (forward only: no adjoint), but with the step limit ``budget`` a traced
+    integer: one compiled loop serves every budget, and a budget of 0 returns the start
+    (``result`` successful, ``num_steps`` 0). Stopped by the budget:
+    ``RESULTS.nonlinear_max_steps_reached``."""
+    def fn_aux(y, a):
+        return fn(y, a), None
+
+    options = {} if options is None else options
+    tags = frozenset()
+    f_struct = jax.eval_shape(fn, y0, args)
+    state = solver.init(fn_aux, y0, args, options, f_struct, None, tags)
+
+    def terminate(y, st):
+        stop, result = solver.terminate(fn_aux, y, args, options, st, tags)
+        return stop, optx.RESULTS.where(jnp.all(jnp.isfinite(y)), result,
+                                        optx.RESULTS.nonfinite)
+
+    stop0, result0 = terminate(y0, state)
+    dynamic0, static = eqx.partition(state, eqx.is_array)
+
+    def cond(carry):
+        _, n, _, stop, result = carry
+        return ~stop & (result == optx.RESULTS.successful) & (n < budget)
+
+    def body(carry):
+        y, n, dynamic, _, _ = carry
+        new_y, new_state, _ = solver.step(fn_aux, y, args, options,
+                                          eqx.combine(static, dynamic), tags)
+        stop, result = terminate(y, new_state)  # optimistix tests the step's start point
+        return new_y, n + 1, eqx.partition(new_state, eqx.is_array)[0], stop, result
+
+    y, n, dynamic, stop, result = jax.lax.while_loop(
+        cond, body, (y0, jnp.asarray(0), dynamic0, stop0, result0))
+    hit = (result == optx.RESULTS.successful) & ~stop & (n >= budget) & (budget > 0)
+    result = optx.RESULTS.where(hit, optx.RESULTS.nonlinear_max_steps_reached, result)
+    return y, eqx.combine(static, dynamic), result, n
+
+
 @eqx.filter_jit
-def _minimise_batch(objective: Objective, u_c, t_mat, z0, d, var, fixed, noise, rtol, atol,
-                    max_steps: int, batch_size: int, method: str = "bfgs"):
+def _minimise_batch(objective: Objective, u_c, t_mat, z0, budget, d, var, fixed, noise, rtol,
+                    atol, batch_size: int, method: str = "bfgs"):
     """``method`` (BFGS on the loss, or a least-squares solver on the residuals) of every
     (realisation, start) pair: ``z0`` (n_real * n_starts, n) whitened starts,
-    realisation-major; ``d``, ``var``, ``fixed`` the batched data arrays."""
+    realisation-major, ``budget`` (n_real * n_starts,) their step limits (traced: 0 leaves a
+    fit where it is); ``d``, ``var``, ``fixed`` the batched data arrays."""
     TRACE_COUNT[type(objective.setup).__name__] += 1
 
     def fn(z, args):
@@ -204,27 +254,28 @@ def _minimise_batch(objective: Objective, u_c, t_mat, z0, d, var, fixed, noise, 
 
     solver = _SOLVERS[method](rtol=rtol, atol=atol)
 
-    def one(z_start, d1, v1, f1):
+    def one(z_start, steps, d1, v1, f1):
         args = (d1, v1, f1)
         if method == "bfgs":
-            sol = optx.minimise(fn, solver, z_start, args, max_steps=max_steps, throw=False)
-            # the gradient at the last accepted point (the solver's own: no extra evaluation)
-            grad = sol.state.f_info.grad
-            loss = fn(sol.value, args)
+            z, state, result, n = _solve(fn, solver, z_start, args, steps)
+            # the gradient at the last accepted point (the solver's own: no extra
+            # evaluation), unless the fit did not move (budget 0: no gradient evaluated)
+            loss, grad = jax.lax.cond(n > 0, lambda: (fn(z, args), state.f_info.grad),
+                                      lambda: jax.value_and_grad(fn)(z, args))
         else:
-            sol = optx.least_squares(fn_residuals, solver, z_start, args, max_steps=max_steps,
-                                     throw=False)
-            loss, grad = jax.value_and_grad(fn)(sol.value, args)
-        ok = (sol.result == optx.RESULTS.successful) & jnp.isfinite(loss)
+            z, _, result, n = _solve(fn_residuals, solver, z_start, args, steps)
+            loss, grad = jax.value_and_grad(fn)(z, args)
+        ok = (result == optx.RESULTS.successful) & jnp.isfinite(loss)
         g = jnp.sqrt(jnp.sum(grad ** 2))
-        return _Batch(u_c + t_mat @ sol.value, sol.value, loss, ok, g, sol.stats["num_steps"])
+        hit = result == optx.RESULTS.nonlinear_max_steps_reached
+        return _Batch(u_c + t_mat @ z, z, loss, ok, g, n, hit, grad)
 
     n_real = d.shape[0]
     n_starts = z0.shape[0] // n_real
 
     def member(i):  # fit i of the flattened (realisation, start) grid
         r = i // n_starts
-        return one(z0[i], d[r], var[r], None if fixed is None else fixed[r])
+        return one(z0[i], budget[i], d[r], var[r], None if fixed is None else fixed[r])
 
     out = jax.lax.map(member, jnp.arange(n_real * n_starts), batch_size=batch_size)
     return jax.tree.map(lambda a: a.reshape(n_real, n_starts, *a.shape[1:]), out)
@@ -247,7 +298,15 @@ class BFGSOptions:
     have a larger gradient stopped (None: none); ``batch_size``: how many of the
     ``n_real x n_starts`` fits advance together (vmapped) in the compiled loop over them
     (``jax.lax.map``), 0 all at once, None :func:`default_batch_size` (1 on CPU, 0 on an
-    accelerator)."""
+    accelerator). ``screen_steps``: with more than ``keep`` starts, every fit first runs
+    this many steps, then only the ``keep`` lowest losses of each realisation that are still
+    running go on (a fresh solver from where they are, to ``max_steps`` in all); the others
+    stay where the screen left them, not converged (``Optimisation.screened``). None (the
+    default): every start runs to ``max_steps``. ``warm_start``: with several realisations,
+    the fits of the first run first, the preconditioner is recomputed at their best, and
+    every realisation (the first again) starts from where the first's fits ended: each then
+    only moves by its noise (``num_steps`` counts both runs for the first; ``whiten`` is the
+    new preconditioner); False (default): every realisation from the starts."""
 
     rtol: float = 1e-8
     atol: float = 1e-5
@@ -256,6 +315,9 @@ class BFGSOptions:
     restarts: int = 1
     batch_size: int | None = None
     polish: LeastSquaresOptions | None = None
+    screen_steps: int | None = None
+    keep: int = 2
+    warm_start: bool = False
 
     #: the optimistix solver (:data:`_SOLVERS`)
     method = "bfgs"
@@ -271,6 +333,15 @@ class BFGSOptions:
                             f"{type(self.polish).__name__}")
         if not is_int(self.restarts) or self.restarts < 0:
             raise ValueError(f"restarts must be an integer >= 0, got {self.restarts!r}")
+        if self.screen_steps is not None and (not is_int(self.screen_steps)
+                                              or self.screen_steps < 1):
+            raise ValueError(f"screen_steps must be None or an integer >= 1, got "
+                             f"{self.screen_steps!r}")
+        if not isinstance(self.warm_start, bool):
+            raise TypeError(f"warm_start must be True or False, got "
+                            f"{type(self.warm_start).__name__}")
+        if not is_int(self.keep) or self.keep < 1:
+            raise ValueError(f"keep must be an integer >= 1, got {self.keep!r}")
         for name in ("rtol", "atol", "gtol"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
@@ -312,7 +383,9 @@ class Optimisation:
     ``whiten`` the preconditioner ``(T, T_inv)`` used (pass it back to repeat a fit),
     ``n_restarted`` how many fits were restarted, ``objective`` the loss minimised and
     ``gtol`` the solver's (for :func:`~jaxcab.fit.certify.certify`), ``n_polished`` how many
-    fits the ``polish`` solver ran on (its run time is in ``run_s``, its compilation too)."""
+    fits the ``polish`` solver ran on (its run time is in ``run_s``, its compilation too),
+    ``screened`` (n_real, n_starts) the fits the screen stopped (``BFGSOptions.screen_steps``;
+    all False without one)."""
 
     u: np.ndarray
     loss: np.ndarray
@@ -329,6 +402,7 @@ class Optimisation:
     objective: Objective | None = None
     gtol: float = DEFAULT_GTOL
     n_polished: int = 0
+    screened: np.ndarray | None = None
 
     @property
     def u_best(self) -> np.ndarray:
@@ -405,6 +479,66 @@ def _take(state, again: _Batch, pick):
             np.where(pick, steps + again.num_steps, steps))
 
 
+def _solver_args(data: CutoutData, solver: BFGSOptions, first_only: bool = False) -> tuple:
+    """The data and solver arguments of :func:`_minimise_batch` after the starts and budgets:
+    the batched data (with ``first_only`` the first data set in every slot), the tolerances
+    as arrays (traced: changing them does not recompile), the loop's batch size, the
+    method."""
+    d, var, fixed = _as_batch(data)
+    if first_only:
+        d, var = (np.broadcast_to(np.asarray(a[:1]), a.shape) for a in (d, var))
+        fixed = None if fixed is None else np.broadcast_to(np.asarray(fixed[:1]), fixed.shape)
+    return (d, var, fixed, data.noise, jnp.asarray(solver.rtol, jnp.float64),
+            jnp.asarray(solver.atol, jnp.float64), solver.loop_batch_size, solver.method)
+
+
+def evaluate(objective: Objective, points, data: CutoutData, *, n_starts: int = 1,
+             solver: BFGSOptions | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(loss (m,), gradient (m, n))`` of ``objective`` at the unconstrained ``points``
+    ``(m, n)`` on the first data set of ``data``, by the compiled program with which
+    :func:`minimise` fits ``data``'s realisations x ``n_starts`` starts with ``solver``
+    (default :class:`BFGSOptions`), given no steps: the evaluations and the fit compile once
+    (a separate ``value_and_grad`` program costs as much again)."""
+    solver = BFGSOptions() if solver is None else solver
+    args = _solver_args(data, solver, first_only=True)
+    k = args[0].shape[0] * n_starts
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    m, n = pts.shape
+    pts = np.concatenate([pts, np.repeat(pts[:1], (-m) % k, axis=0)])
+    head = (objective, jnp.zeros(n, jnp.float64), jnp.eye(n, dtype=jnp.float64))
+    loss, grad = [], []
+    for i in range(0, len(pts), k):
+        out = _minimise_batch(*head, jnp.asarray(pts[i:i + k]), jnp.zeros(k, int), *args)
+        loss.append(np.asarray(out.loss).ravel())
+        grad.append(np.asarray(out.grad).reshape(k, n))
+    return np.concatenate(loss)[:m], np.concatenate(grad)[:m]
+
+
+def evaluated_hessian(objective: Objective, data: CutoutData, u, *, n_starts: int = 1,
+                      solver: BFGSOptions | None = None,
+                      step: float = 1e-4) -> tuple[float, np.ndarray]:
+    """``(loss(u), Hessian)`` on the first data set by central differences (step ``step``)
+    of the gradients of :func:`evaluate` (the fit's own compiled program; 2 n + 1 points)."""
+    u = np.asarray(u, dtype=float)
+    eye = step * np.eye(u.size)
+    loss, grad = evaluate(objective, np.concatenate([u[None], u + eye, u - eye]), data,
+                          n_starts=n_starts, solver=solver)
+    hess = (grad[1:u.size + 1] - grad[u.size + 1:]) / (2.0 * step)
+    return float(loss[0]), 0.5 * (hess + hess.T)
+
+
+#: the option keywords of :func:`minimise` that are :class:`BFGSOptions` fields
+SOLVER_FIELDS = tuple(f.name for f in dataclasses.fields(BFGSOptions))
+
+
+def resolve_solver(solver: BFGSOptions | None = None, **fields) -> BFGSOptions:
+    """The solver :func:`minimise` runs with ``solver=`` and the option keywords ``fields``:
+    ``solver`` with ``fields`` replaced, or a :class:`BFGSOptions` of ``fields``."""
+    if solver is None:
+        return BFGSOptions(**fields)
+    return dataclasses.replace(solver, **fields) if fields else solver
+
+
 def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
              positions: ImagePositions | None = None, n_starts: int = 1, key=None,
              jitter: float = 1.0, scale_range: tuple[float, float] = (1 / 3, 3.0),
@@ -425,31 +559,33 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     ``u_ref``: the centre of the weak prior (default the guess), ``prior_width`` its width.
     ``scales``: the parameters :func:`make_starts` spreads over ``scale_range``.
     """
-    if solver is None:
-        solver = BFGSOptions(**solver_options)
-    elif solver_options:
-        solver = dataclasses.replace(solver, **solver_options)
+    solver = resolve_solver(solver, **solver_options)
     if not is_int(n_starts) or n_starts < 1:
         raise ValueError(f"n_starts must be an integer >= 1, got {n_starts!r}")
-    batch_size = solver.loop_batch_size
     key = jax.random.PRNGKey(0) if key is None else key
     space = model.space
     u_c = space.to_unconstrained(params0)
     u_ref = u_c if u_ref is None else jnp.asarray(u_ref, jnp.float64)
     objective = Objective(model, problem, positions, u_ref, prior_width)
-    d, var, fixed = _as_batch(data)
-    f0 = None if fixed is None else fixed[0]
-    data0 = CutoutData(d[0], var[0], data.noise, f0)
+    rest = _solver_args(data, solver)
+    d = rest[0]
+    n_real, n = d.shape[0], space.size
     t0 = time.perf_counter()
+    compiled = _minimise_batch.lower(objective, u_c, jnp.eye(n, dtype=jnp.float64),
+                                     jnp.zeros((n_real * n_starts, n)),
+                                     jnp.zeros(n_real * n_starts, int), *rest).compile()
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    hessian = dict(n_starts=n_starts, solver=solver)
     if whiten is None:
-        loss0, hess = fd_hessian(objective, data0, u_c)
+        loss0, hess = evaluated_hessian(objective, data, u_c, **hessian)
         t_mat, t_inv = whitening(hess, prior_width)
     else:
         t_mat, t_inv = (np.asarray(a, dtype=float) for a in whiten)
-        loss0 = float(value_and_grad(objective, u_c, data0)[0])
+        loss0 = float(evaluate(objective, u_c, data, **hessian)[0][0])
     if not np.isfinite(loss0):
         raise ValueError(f"the loss at the initial guess is not finite ({loss0})")
-    t_hess = time.perf_counter() - t0
+    t_compile += time.perf_counter() - t0  # the Hessian's evaluations with the compile
     if u_starts is None:
         u_starts = make_starts(space, u_c, t_mat, n_starts, key, jitter=jitter,
                                scale_range=scale_range, scales=scales)
@@ -458,41 +594,63 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
         if u_starts.shape != (n_starts, space.size) or not np.all(np.isfinite(u_starts)):
             raise ValueError(f"u_starts must be finite of shape {(n_starts, space.size)}, got "
                              f"{u_starts.shape}")
-    n_real, n = d.shape[0], space.size
     z0 = np.tile((u_starts - np.asarray(u_c)[None]) @ t_inv.T, (n_real, 1))
-    # rtol, atol as arrays: traced, so changing them does not recompile
-    rest = (d, var, fixed, data.noise, jnp.asarray(solver.rtol, jnp.float64),
-            jnp.asarray(solver.atol, jnp.float64), int(solver.max_steps), batch_size,
-            solver.method)
     head = (objective, u_c, jnp.asarray(t_mat))
+
+    def run(z_flat, budget, fn=compiled, tail=rest):
+        return jax.tree.map(np.asarray, jax.block_until_ready(
+            fn(*head, jnp.asarray(z_flat), jnp.asarray(budget.ravel()), *tail)))
+
     t0 = time.perf_counter()
-    compiled = _minimise_batch.lower(*head, jnp.asarray(z0), *rest).compile()
-    t_compile = time.perf_counter() - t0 + t_hess
-    t0 = time.perf_counter()
-    out = jax.tree.map(np.asarray, jax.block_until_ready(compiled(*head, jnp.asarray(z0),
-                                                                  *rest)))
-    u, z, loss, success = out.u, out.z, out.loss, out.success
-    grad_norm, steps = out.grad_norm, out.num_steps
+    screen = solver.screen_steps is not None and n_starts > solver.keep
+    first = min(int(solver.screen_steps), int(solver.max_steps)) if screen \
+        else int(solver.max_steps)
+    steps0 = 0
+    if solver.warm_start and n_real > 1:
+        # realisation 0 from the starts; the preconditioner recomputed at its best fit, where
+        # every realisation (0 again) starts: in those coordinates its loss is nearly
+        # isotropic, which is what BFGS's first steps assume
+        row0 = np.zeros((n_real, n_starts), bool)
+        row0[0] = True
+        out0 = run(z0, np.where(row0, first, 0))
+        u_w = out0.u[0, np.argmin(np.where(np.isfinite(out0.loss[0]), out0.loss[0], np.inf))]
+        t_mat, t_inv = whitening(evaluated_hessian(objective, data, u_w, **hessian)[1],
+                                 prior_width)
+        head = (objective, jnp.asarray(u_w), jnp.asarray(t_mat))
+        z_w = np.tile((out0.u[0] - u_w[None]) @ t_inv.T, (n_real, 1))
+        out = run(z_w, np.full(n_real * n_starts, first))
+        steps0 = np.where(row0, out0.num_steps, 0)
+    else:
+        out = run(z0, np.full(n_real * n_starts, first))
+    state = (out.u, out.z, out.loss, out.success, out.grad_norm, out.num_steps + steps0)
+    screened = np.zeros((n_real, n_starts), bool)
+    if screen and first < solver.max_steps:
+        # still running after the screen (not stopped by their own test) and not among the
+        # `keep` lowest losses of their realisation: left where they are
+        running = out.budget_hit & np.isfinite(out.loss)
+        rank = np.argsort(np.argsort(np.where(np.isfinite(out.loss), out.loss, np.inf),
+                                     axis=1), axis=1)
+        go_on = running & (rank < solver.keep)
+        screened = running & ~go_on
+        if np.any(go_on):
+            again = run(state[1].reshape(-1, n), np.where(go_on, solver.max_steps - first, 0))
+            state = _take(state, again, go_on)
     n_restarted = 0
-    state = (u, z, loss, success, grad_norm, steps)
     for _ in range(solver.restarts):
-        stalled = state[3] & (state[4] > solver.gtol)
+        stalled = state[3] & (state[4] > solver.gtol) & ~screened
         if not np.any(stalled):
             break
         n_restarted += int(stalled.sum())
-        again = jax.tree.map(np.asarray, jax.block_until_ready(
-            compiled(*head, jnp.asarray(state[1].reshape(-1, n)), *rest)))
+        again = run(state[1].reshape(-1, n), np.where(stalled, solver.max_steps, 0))
         state = _take(state, again, stalled)
     n_polished = 0
     polish = solver.polish
-    if polish is not None and np.any(state[4] > solver.gtol):
-        stalled = state[4] > solver.gtol
+    stalled = (state[4] > solver.gtol) & ~screened
+    if polish is not None and np.any(stalled):
         n_polished = int(stalled.sum())
-        rest_p = (*rest[:4], jnp.asarray(polish.rtol, jnp.float64),
-                  jnp.asarray(polish.atol, jnp.float64), int(polish.max_steps), batch_size,
-                  polish.method)
-        again = jax.tree.map(np.asarray, jax.block_until_ready(_minimise_batch(
-            *head, jnp.asarray(state[1].reshape(-1, n)), *rest_p)))
+        tail = _solver_args(data, dataclasses.replace(polish, batch_size=solver.batch_size))
+        again = run(state[1].reshape(-1, n), np.where(stalled, polish.max_steps, 0),
+                    fn=_minimise_batch, tail=tail)
         state = _take(state, again, stalled & np.isfinite(again.loss)
                       & ~(again.loss > state[2]))
     u, z, loss, success, grad_norm, steps = state
@@ -501,4 +659,4 @@ def minimise(model, problem: CutoutProblem, data: CutoutData, params0, *,
     best = np.argmin(np.where(np.isfinite(loss), loss, np.inf), axis=1)
     return Optimisation(u, loss, converged, steps, best, u_starts, loss0, t_compile, t_run,
                         (t_mat, t_inv), grad_norm, n_restarted, objective, solver.gtol,
-                        n_polished)
+                        n_polished, screened)
