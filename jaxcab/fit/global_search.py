@@ -46,11 +46,10 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Objective, _as_batch, value_and_grad
+from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, BFGSOptions, Objective, evaluate
 from jaxcab.fit.setups import MacroModel, macro_params, source_params
 from jaxcab.fit.transforms import Ellipticity, amplitude_angle, q_phi_from_ellipticity
 from jaxcab.lensing import ray_shoot
-from jaxcab.likelihood.problem import CutoutData
 from jaxcab.mass.shear import Shear
 from jaxcab.mass.sie import SIE, sie_inv_r, sie_values
 from jaxcab.mocks.lens_sampling import EPLShearParams, MockLensParams
@@ -129,11 +128,17 @@ def _residuals(v: Float[Array, " 7"], args) -> Float[Array, " 12"]:
 
 
 @eqx.filter_jit
-def _ps_fit_batch(v0: Float[Array, "n 7"], x: Float[Array, " 4"], y: Float[Array, " 4"],
-                  sigma: Float[Array, ""], max_steps: int):
-    """``(v, chi2)``: Levenberg-Marquardt from each start (``(n,)`` position chi², inf
-    where not finite)."""
+def _ps_fit_batch(e0: Float[Array, "n 2"], w0: Float[Array, "n 5"], x: Float[Array, " 4"],
+                  y: Float[Array, " 4"], sigma: Float[Array, ""], max_steps: int):
+    """Levenberg-Marquardt from each start (ellipticity ``e0``, the other entries ``w0`` =
+    [log theta_E, cx, cy, g1, g2] of the stage-1 vector) and what the candidates are made
+    of, in one compiled call (the conversions outside it would each compile on their own):
+    ``(v, chi2, q, phi, gamma_ext, phi_ext, beta_x, beta_y)`` with ``chi2`` (n,) the
+    position chi² (inf where not finite), the fitted lens's axis ratio, angle and shear, and
+    ``beta`` the mean source position of the images (of the start where the fit is not
+    finite)."""
     solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
+    v0 = jnp.concatenate([w0[:, :1], jax.vmap(Ellipticity().inverse)(e0), w0[:, 1:]], axis=1)
 
     def one(v):
         # jac="bwd" materialises the 12 x 7 Jacobian (jax.jacrev). The default "fwd" keeps
@@ -147,7 +152,12 @@ def _ps_fit_batch(v0: Float[Array, "n 7"], x: Float[Array, " 4"], y: Float[Array
         chi2 = jnp.sum(r[:8] ** 2)
         return sol.value, jnp.where(jnp.isfinite(chi2), chi2, jnp.inf)
 
-    return jax.vmap(one)(v0)
+    v, chi2 = jax.vmap(one)(v0)
+    v_ok = jnp.where(jnp.isfinite(chi2)[:, None], v, v0)
+    bx, by = jax.vmap(lambda vi: ray_shoot(_lens_from_v(vi), x, y))(v_ok)
+    q, phi = q_phi_from_ellipticity(jax.vmap(Ellipticity().forward)(v[:, 1:3]))
+    return (v, chi2, q, phi, *amplitude_angle(v[:, 5:7], 2), jnp.mean(bx, axis=1),
+            jnp.mean(by, axis=1))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,25 +213,17 @@ def point_source_candidates(x_images, y_images, *, n_candidates: int = 64,
     phi = rng.uniform(0, np.pi, n)
     r = (1 - q) / (1 + q)
     e = np.stack([r * np.cos(2 * phi), r * np.sin(2 * phi)], axis=1)
-    u_e = np.asarray(jax.vmap(Ellipticity().inverse)(jnp.asarray(e)))
     g, pg = rng.uniform(0, 0.15, n), rng.uniform(0, np.pi, n)
-    v0 = np.column_stack([np.log(th * rng.uniform(0.8, 1.2, n)), u_e,
+    w0 = np.column_stack([np.log(th * rng.uniform(0.8, 1.2, n)),
                           cx + 0.1 * th * rng.normal(size=n), cy + 0.1 * th * rng.normal(size=n),
                           g * np.cos(2 * pg), g * np.sin(2 * pg)])
-    v, chi2 = _ps_fit_batch(jnp.asarray(v0), jnp.asarray(x), jnp.asarray(y),
-                            jnp.asarray(sigma, jnp.float64), max_steps)
-    v = np.asarray(v)
-    e = np.asarray(jax.vmap(Ellipticity().forward)(jnp.asarray(v[:, 1:3])))
-    q, phi = (np.asarray(a) for a in q_phi_from_ellipticity(e))
-    gamma, phi_ext = (np.asarray(a) for a in amplitude_angle(v[:, 5:7], 2))
+    v, chi2, q, phi, gamma, phi_ext, bx, by = (np.asarray(a) for a in _ps_fit_batch(
+        jnp.asarray(e), jnp.asarray(w0), jnp.asarray(x), jnp.asarray(y),
+        jnp.asarray(sigma, jnp.float64), max_steps))
     # outside the EPL series' converged range or an implausible shear: not a candidate
-    chi2 = np.where((q >= Q_MIN) & (gamma <= GAMMA_MAX), np.asarray(chi2), np.inf)
-    v_ok = np.where(np.isfinite(chi2)[:, None], v, v0)
-    bx, by = jax.vmap(lambda vi: ray_shoot(_lens_from_v(vi), jnp.asarray(x),
-                                           jnp.asarray(y)))(jnp.asarray(v_ok))
+    chi2 = np.where((q >= Q_MIN) & (gamma <= GAMMA_MAX), chi2, np.inf)
     arrs = dict(theta_E=np.exp(v[:, 0]), q=q, phi=phi, gamma_ext=gamma, phi_ext=phi_ext,
-                center_x=v[:, 3], center_y=v[:, 4], beta_x=np.asarray(jnp.mean(bx, axis=1)),
-                beta_y=np.asarray(jnp.mean(by, axis=1)))
+                center_x=v[:, 3], center_y=v[:, 4], beta_x=bx, beta_y=by)
     return PointSourceCandidates(t=np.ones(n), chi2=chi2, **arrs)
 
 
@@ -318,14 +320,17 @@ def _unique(cands: PointSourceCandidates, min_distance: float, n_max: int) -> np
 def search_starts(setup: MacroModel, problem, data, positions, x_images, y_images, *,
                   n_starts: int, n_candidates: int = 64, n_scored: int = 16, seed: int = 0,
                   prior_width: float = DEFAULT_PRIOR_WIDTH, min_distance: float = 0.02,
-                  scale_range: tuple[float, float] = (1 / 3, 3.0), extra=None):
+                  scale_range: tuple[float, float] = (1 / 3, 3.0), extra=None,
+                  solver: BFGSOptions | None = None):
     """Stages 1-3 of the module docstring: ``(params0, u_starts, info)`` with ``params0``
     the best-scored candidate (constrained; the preconditioner's centre), ``u_starts``
     ``(n_starts, n)`` and a :class:`SearchInfo`. Up to ``n_scored`` distinct candidates are
     scored with the full loss on the first data set (``data``: a
     :class:`~jaxcab.likelihood.problem.CutoutData`). The generic source: R_sersic = 0.13
     theta_E (0.2" at theta_E = 1.5"), n = 1, q = 0.9, beta = R / 2. ``extra``: entries
-    added to every candidate (the lens-light guess of a set-up with lens light)."""
+    added to every candidate (the lens-light guess of a set-up with lens light). ``solver``:
+    the one of the fit that follows (its compiled program scores the candidates:
+    :func:`~jaxcab.fit.optimise.evaluate`)."""
     x, y = check_image_positions(x_images, y_images)
     cands = point_source_candidates(x, y, n_candidates=n_candidates, seed=seed,
                                     sigma=float(positions.sigma))
@@ -333,24 +338,20 @@ def search_starts(setup: MacroModel, problem, data, positions, x_images, y_image
     if uniq.size == 0:
         raise ValueError("no lens fits the image positions (every point-source candidate "
                          "failed): check that they are the four images of one quad")
-    d, var, fixed = _as_batch(data)
-    data0 = CutoutData(d[0], var[0], data.noise, None if fixed is None else fixed[0])
     r_s = 0.13 * float(np.median(cands.theta_E[uniq]))
     space = setup.space
-    u_all, scores = [], []
-    for i in uniq:
-        p = {**candidate_params(setup, cands, int(i), x, y, R_sersic=r_s), **(extra or {})}
-        u = space.to_unconstrained(p)
-        loss, _ = value_and_grad(Objective(setup, problem, positions, u, prior_width), u,
-                                 data0)
-        u_all.append(np.asarray(u))
-        scores.append(float(loss))
-    scores = np.asarray(scores)
+    u_all = np.stack([np.asarray(space.to_unconstrained(
+        {**candidate_params(setup, cands, int(i), x, y, R_sersic=r_s), **(extra or {})}))
+        for i in uniq])
+    # the full loss without the weak prior, by the fit's own compiled program
+    loss, _ = evaluate(Objective(setup, problem, positions, u_all[0], prior_width), u_all,
+                       data, n_starts=n_starts, solver=solver)
+    scores = loss - 0.5 * np.sum(((u_all - u_all[0]) / prior_width) ** 2, axis=1)
     sub = dataclasses.replace(cands, **{f.name: getattr(cands, f.name)[uniq]
                                         for f in dataclasses.fields(cands)})
     pick = select_candidates(sub, scores, min(n_starts, uniq.size), chi2_max=np.inf,
                              min_distance=0.0)
-    u_sel = np.stack([u_all[k] for k in pick])
+    u_sel = u_all[pick]
     starts = spread_starts(space, u_sel, n_starts, scale_range=scale_range, seed=seed)
     params0 = space.to_constrained(jnp.asarray(u_sel[0]))
     return params0, starts, SearchInfo(cands, uniq, scores, uniq[pick])

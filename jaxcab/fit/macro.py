@@ -21,7 +21,14 @@ from jaxcab.fit._init import _truth_source, lens_light_components
 from jaxcab.fit._inputs import fit_inputs
 from jaxcab.fit.certify import certify as certify_fit
 from jaxcab.fit.global_search import check_image_positions, search_starts
-from jaxcab.fit.optimise import DEFAULT_PRIOR_WIDTH, Optimisation, max_steps_option, minimise
+from jaxcab.fit.optimise import (
+    DEFAULT_PRIOR_WIDTH,
+    SOLVER_FIELDS,
+    Optimisation,
+    max_steps_option,
+    minimise,
+    resolve_solver,
+)
 from jaxcab.fit.results import FitResult
 from jaxcab.fit.sample import NUTSOptions, sample_posterior
 from jaxcab.fit.setups import (
@@ -44,6 +51,9 @@ MODELS = MACRO_METHODS
 POLISH_SCALE_RANGE = (0.25, 4.0)
 #: the names of ``fit_macromodel(init=...)``'s starts that are not a parameter dict
 INITS = MACRO_INITS
+#: the default screen of the starts (:class:`~jaxcab.fit.optimise.BFGSOptions`
+#: ``screen_steps``, ``keep``; why these: ``examples/results/README.md`` §16)
+SCREEN = {"screen_steps": 40, "keep": 3}
 
 
 def _np(params) -> dict[str, np.ndarray]:
@@ -157,7 +167,9 @@ def fit_macromodel(
     ``"auto"``: :data:`~jaxcab.fit.setups.CORE_SAMPLES` sample spacings) of the source's and
     the lens light's Sérsics (default 0: lenstronomy's profile; a fit whose Sérsic centre
     locks onto a sample point, a traced ray for the source, needs one). Other keywords go to
-    :func:`~jaxcab.fit.optimise.minimise`.
+    :func:`~jaxcab.fit.optimise.minimise`; without a ``solver`` object both stages screen
+    their starts by :data:`SCREEN` (every start 40 BFGS steps, then the best 3 to the end;
+    ``screen_steps=None``: every start to the end).
     ``TypeError`` for arguments of the wrong type (``init=None``, the old spelling of
     ``"generic"``, is read with a deprecation warning).
     """
@@ -196,7 +208,9 @@ def fit_macromodel(
             setup, problem, data, positions, x_obs, y_obs, n_starts=n_starts,
             n_candidates=n_candidates, seed=seed,
             prior_width=minimise_options.get("prior_width", DEFAULT_PRIOR_WIDTH),
-            extra=extra)
+            extra=extra, solver=resolve_solver(
+                minimise_options.get("solver"),
+                **{k: v for k, v in minimise_options.items() if k in SOLVER_FIELDS}))
     elif isinstance(init, str):
         if init != "truth":
             raise ValueError(f"init must be 'generic', 'truth' or a parameter dict, got "
@@ -217,11 +231,13 @@ def fit_macromodel(
         raise TypeError(f"init must be 'generic', 'truth' or a parameter dict, got "
                         f"{type(init).__name__}")
     u_ref = setup.space.to_unconstrained(params0)
+    if minimise_options.get("solver") is None:
+        minimise_options = {**SCREEN, **minimise_options}
     opt = minimise(setup, problem, data, params0, positions=positions, n_starts=n_starts,
                    key=key, jitter=jitter, u_starts=u_starts, u_ref=u_ref,
                    **max_steps_option(max_steps, minimise_options, 500), **minimise_options)
-    search = {"info": info, "best_stage": "starts"}
-    final = opt
+    search = {"info": info, "best_stage": "starts", "screened": opt.screened[0]}
+    final, stages = opt, [opt]
     if polish:
         best = setup.space.to_constrained(jnp.asarray(opt.u_best[0]))
         opt2 = minimise(setup, problem, data, best, positions=positions, n_starts=n_starts,
@@ -229,12 +245,15 @@ def fit_macromodel(
                         scale_range=POLISH_SCALE_RANGE, u_ref=u_ref,
                         **max_steps_option(max_steps, minimise_options, 500),
                         **minimise_options)
+        stages.append(opt2)
         search.update(polish_losses=opt2.loss[0], polish_converged=opt2.converged[0],
-                      polish_steps=opt2.num_steps[0])
+                      polish_steps=opt2.num_steps[0], polish_screened=opt2.screened[0])
         if _better(opt2, opt):
             search["best_stage"] = "polish"
             final = opt2
-    result = dataclasses.replace(_macro_result(setup, opt, final), search=search)
+    result = dataclasses.replace(_macro_result(setup, opt, final), search=search,
+                                 compile_s=sum(o.compile_s for o in stages),
+                                 run_s=sum(o.run_s for o in stages))
     if certify:
         cert = certify_fit(final.objective, data, final.u_best[0], final.whiten[0],
                            gtol=final.gtol)

@@ -44,7 +44,9 @@ class FitResult:
     ``start_*`` are those of the multi-start stage; ``search`` records the rest:
     ``"info"`` (:class:`~jaxcab.fit.global_search.SearchInfo` of the point-source stage, None
     with an ``init``), ``"polish_losses"``, ``"polish_converged"``, ``"polish_steps"`` (the
-    restart from the best start with the preconditioner recomputed there) and
+    restart from the best start with the preconditioner recomputed there), ``"screened"``,
+    ``"polish_screened"`` (n_starts,) the starts each stage's screen stopped
+    (:class:`~jaxcab.fit.optimise.BFGSOptions` ``screen_steps``) and
     ``"best_stage"`` ("starts" | "polish"). With ``fit_macromodel(certify=True)``:
     ``hess_min``, ``hess_max`` (extreme eigenvalues of the whitened Hessian at the best fit)
     and ``certified`` (:mod:`~jaxcab.fit.certify`); otherwise None."""
