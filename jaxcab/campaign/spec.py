@@ -84,13 +84,15 @@ FIT_DEFAULTS: dict[str, Any] = dict(
                             # the data's variance: the bias alone, for calibrations)
     cab_sersic_core=0.0,    # the CAB's Sérsic soft core: arcsec >= 0 | "auto" (a quarter of a
                             # sample: jaxcab.fit.setups.sample_core)
+    macro_screen=0,         # the macromodel's start screen: BFGS steps before only the best
+                            # starts go on (BFGSOptions.screen_steps); 0: every start to the end
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
 #: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
 _LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size", "cab_deflector", "certify",
-              "solver", "cab_images", "polish", "cab_sersic_core")
+              "solver", "cab_images", "polish", "cab_sersic_core", "macro_screen")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -200,7 +202,7 @@ def _check_fit(fit: dict, where: str) -> dict:
     if out["cab_exclude"] not in ("none", "far_side"):
         raise ValueError(f"{where}: fit.cab_exclude must be \"none\" or \"far_side\", got "
                          f"{out['cab_exclude']!r}")
-    for key, lo in (("cab_n_max", 0), ("cab_cutout_size", 0)):
+    for key, lo in (("cab_n_max", 0), ("cab_cutout_size", 0), ("macro_screen", 0)):
         v = out[key]
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo):
             raise ValueError(f"{where}: fit.{key} must be an integer >= {lo}, got {v!r}")

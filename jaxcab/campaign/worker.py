@@ -55,9 +55,11 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
     t0 = time.perf_counter()
     # NUTS with sample = true; otherwise the Laplace (Fisher) covariance at the best fit
     nuts = fit["sample"] is True
+    fit = {**FIT_DEFAULTS, **fit}  # tasks of stores made before the late options lack them
     r = fit_macromodel(mock, model, seed, init=fit["macro_init"], n_starts=fit["macro_starts"],
                        max_steps=fit["max_steps"], sample=True if nuts else "laplace",
-                       sample_options=_nuts_options(fit))
+                       sample_options=_nuts_options(fit),
+                       screen_steps=fit["macro_screen"] or None)
     sigma = r.sigma if nuts else None
     if nuts:
         cov, kind = r.covariance.tolist(), "nuts_half_width_50"
