@@ -4,6 +4,7 @@ prediction with its uncertainty budget, compile included (project issue 20).
     nice -n 19 python benchmarks/bench_pipeline.py [--quick] [--supersampling S]
         [--n-realizations N] [--n-pix N] [--cutout-size N] [--theta-e TH] [--seed S]
         [--configuration cross|cusp|fold] [--p-min P] [--json PATH] [--no-log-compiles]
+        [--no-screen] [--cab-warm-start]
 
 What a user does, with the public API only:
 
@@ -231,6 +232,10 @@ def parse(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", help="write the breakdown here")
     ap.add_argument("--report", metavar="JSON", help="print the tables of an earlier run's JSON")
+    ap.add_argument("--no-screen", action="store_true",
+                    help="the macromodel's starts all run to the end (screen_steps=None)")
+    ap.add_argument("--cab-warm-start", action="store_true",
+                    help="fit_cab(warm_start=True): the realisations start from the first's fit")
     ap.add_argument("--no-log-compiles", action="store_true",
                     help="do not collect JAX's compile log records")
     args = ap.parse_args(argv)
@@ -298,7 +303,8 @@ def main(argv=None):
         row["cutouts"] = [[int(c.ny), int(c.nx)] for c in mock.cutouts]
 
     with phases("fit_macromodel epl_shear (generic)") as row:
-        macro = fit_macromodel(obs, "epl_shear", seed=args.seed, init="generic")
+        macro = fit_macromodel(obs, "epl_shear", seed=args.seed, init="generic",
+                               **(dict(screen_steps=None) if args.no_screen else {}))
         search = macro.search or {}
         row.update(search_s=t_search.total, compile_s=macro.compile_s, run_s=macro.run_s,
                    converged=bool(macro.converged), loss=float(macro.loss),
@@ -312,7 +318,7 @@ def main(argv=None):
 
     with phases("fit_cab (N realisations, sample='laplace')") as row:
         cab = fit_cab(obs, n_realizations=size["n_realizations"], init=macro, seed=args.seed,
-                      sample="laplace")
+                      sample="laplace", warm_start=args.cab_warm_start)
         row.update(resample_s=t_resample.total, compile_s=cab.compile_s, run_s=cab.run_s,
                    laplace_s=t_laplace.total, n_converged=int(cab.n_converged),
                    n_realizations=int(cab.converged.size), stat_kind=cab.stat_kind,

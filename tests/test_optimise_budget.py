@@ -99,3 +99,26 @@ def test_warm_start_fits_the_first_realisation_alike_and_the_rest_from_it(mock):
                                atol=1e-3)
     with pytest.raises(TypeError, match="warm_start"):
         BFGSOptions(warm_start=1)
+
+
+def _opt(loss: float, converged: bool):
+    from jaxcab.fit.optimise import Optimisation
+
+    one = np.zeros((1, 1))
+    return Optimisation(u=np.zeros((1, 1, 2)), loss=np.full((1, 1), loss),
+                        converged=np.full((1, 1), converged), num_steps=one, best=np.zeros(1, int),
+                        u_starts=np.zeros((1, 2)), loss_start=0.0, compile_s=0.0, run_s=0.0,
+                        whiten=(np.eye(2), np.eye(2)))
+
+
+def test_the_polish_replaces_the_starts_only_when_it_is_better():
+    """A roundoff-level lower loss of an unconverged polish (seen on the full-size pipeline
+    mock: 5e-11 lower after 500 steps at the optimum) does not replace a converged fit."""
+    from jaxcab.fit.macro import LOSS_TIE, _better
+
+    assert not _better(_opt(100.0 - 5e-11, False), _opt(100.0, True))
+    assert _better(_opt(100.0 - 10 * LOSS_TIE, False), _opt(100.0, True))
+    assert _better(_opt(100.0 + 1e-9, True), _opt(100.0, False))
+    assert not _better(_opt(100.0 + 1e-9, True), _opt(100.0, True))
+    assert not _better(_opt(np.inf, True), _opt(100.0, False))
+    assert _better(_opt(100.0, False), _opt(np.nan, False))

@@ -274,10 +274,20 @@ def fit_macromodel(
                                sigma_std=post.std, posterior=post)
 
 
+#: losses closer than this (-log L units) are a tie, which a converged fit wins
+LOSS_TIE = 1e-6
+
+
 def _better(a: Optimisation, b: Optimisation) -> bool:
-    """Whether ``a``'s best start has a lower (finite) loss than ``b``'s."""
+    """Whether ``a``'s best start has a lower (finite) loss than ``b``'s by more than
+    :data:`LOSS_TIE`, or ties with it converged where ``b``'s is not (a polish that crawls on
+    at the optimum until its step budget runs out does not replace a converged fit)."""
     la, lb = float(a.loss_best[0]), float(b.loss_best[0])
-    return bool(np.isfinite(la) and (la < lb or not np.isfinite(lb)))
+    if not np.isfinite(la):
+        return False
+    if not np.isfinite(lb) or la < lb - LOSS_TIE:
+        return True
+    return bool(la <= lb + LOSS_TIE and a.converged_best[0] and not b.converged_best[0])
 
 
 def _sample_kwargs(setup, params0, seed, sample_options) -> dict[str, Any]:
