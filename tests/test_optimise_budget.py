@@ -122,3 +122,35 @@ def test_the_polish_replaces_the_starts_only_when_it_is_better():
     assert not _better(_opt(100.0 + 1e-9, True), _opt(100.0, True))
     assert not _better(_opt(np.inf, True), _opt(100.0, False))
     assert _better(_opt(100.0, False), _opt(np.nan, False))
+
+
+def test_the_fit_programs_loss_and_hessian_equal_value_and_grads(mock):
+    """``evaluate`` / ``evaluated_hessian`` (the minimiser's program given no steps, on the
+    first of 2 realisations x 2 starts) give ``value_and_grad``'s loss, gradient and FD
+    Hessian."""
+    from jaxcab.fit._init import cab_init
+    from jaxcab.fit._inputs import fit_inputs
+    from jaxcab.fit.optimise import (
+        evaluate,
+        evaluated_hessian,
+        fd_hessian,
+        loss_function,
+        value_and_grad,
+    )
+
+    images = np.asarray(mock.noise_realizations(2, jax.random.PRNGKey(4)))
+    inp = fit_inputs(mock, images=images)
+    setup, p0 = cab_init(mock, "truth", None)
+    u = np.asarray(setup.space.to_unconstrained(p0))
+    objective = loss_function(setup, inp.problem, u_ref=u + 0.1)
+    first = fit_inputs(mock, images=images[0]).data
+    points = u + 0.01 * np.random.default_rng(0).normal(size=(5, u.size))
+    loss, grad = evaluate(objective, points, inp.data, n_starts=2)
+    for p, l1, g1 in zip(points, loss, grad, strict=True):
+        l0, g0 = value_and_grad(objective, jnp.asarray(p), first)
+        np.testing.assert_allclose(l1, float(l0), rtol=1e-12)
+        np.testing.assert_allclose(g1, np.asarray(g0), rtol=1e-9, atol=1e-9)
+    l_fd, h_fd = fd_hessian(objective, first, u)
+    l_ev, h_ev = evaluated_hessian(objective, inp.data, u, n_starts=2)
+    assert l_ev == pytest.approx(l_fd, rel=1e-12)
+    np.testing.assert_allclose(h_ev, h_fd, rtol=1e-6, atol=1e-6 * np.max(np.abs(h_fd)))
