@@ -52,6 +52,20 @@ def test_the_loop_takes_levenberg_marquardt_steps():
     assert int(n) == int(want.stats["num_steps"]) and result == want.result
 
 
+def test_the_gradient_stop_ends_early_and_successfully():
+    solver = optx.BFGS(rtol=1e-12, atol=1e-12)
+    _, _, _, n_full = _solve(_rosenbrock, solver, Y0, ARGS, 500)
+    y, state, result, n = _solve(
+        _rosenbrock, solver, Y0, ARGS, 500,
+        stop_fn=lambda st: jnp.sqrt(jnp.sum(st.f_info.grad ** 2)) <= 1e-3)
+    assert result == optx.RESULTS.successful and 0 < int(n) < int(n_full)
+    g = jax.grad(_rosenbrock)(y, ARGS)
+    assert float(jnp.sqrt(jnp.sum(g ** 2))) <= 1e-3
+    np.testing.assert_allclose(np.asarray(state.f_info.grad), np.asarray(g), atol=1e-12)
+    with pytest.raises(ValueError, match="gstop"):
+        BFGSOptions(gstop=-1.0)
+
+
 def test_a_zero_budget_leaves_the_start():
     y, _, result, n = _solve(_rosenbrock, optx.BFGS(rtol=1e-8, atol=1e-8), Y0, ARGS, 0)
     np.testing.assert_array_equal(np.asarray(y), np.asarray(Y0))

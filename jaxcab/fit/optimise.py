@@ -76,6 +76,10 @@ SOURCE_SCALES = ("beta_shapelets", "R_sersic")
 DEFAULT_PRIOR_WIDTH = 10.0
 #: the default largest whitened gradient norm of a converged fit (module docstring)
 DEFAULT_GTOL = 0.1
+#: the default whitened gradient norm below which BFGS stops (BFGSOptions.gstop): there
+#: the loss is within ~gstop² / (2 lambda_min) <= 5e-11 of a quadratic optimum (lambda_min
+#: >= 1 / prior_width² = 0.01 after whitening)
+DEFAULT_GSTOP = 1e-6
 
 
 class Objective(eqx.Module):
@@ -193,14 +197,15 @@ _SOLVERS = dict(zip(SOLVERS, (optx.BFGS, optx.LevenbergMarquardt, optx.Dogleg,
                               optx.GaussNewton), strict=True))
 
 
-def _solve(fn, solver, y0: Float[Array, " n"], args, budget, options=None):
+def _solve(fn, solver, y0: Float[Array, " n"], args, budget, options=None, stop_fn=None):
     """``(y, state, result, num_steps)``: optimistix's iteration of ``solver`` on ``fn(y,
     args)`` (a scalar loss for a minimiser, a residual vector for a least-squares solver)
     from ``y0``, step for step that of ``optx.minimise`` / ``optx.least_squares`` with
     ``throw=False`` (forward only: no adjoint), but with the step limit ``budget`` a traced
     integer: one compiled loop serves every budget, and a budget of 0 returns the start
     (``result`` successful, ``num_steps`` 0). Stopped by the budget:
-    ``RESULTS.nonlinear_max_steps_reached``."""
+    ``RESULTS.nonlinear_max_steps_reached``. ``stop_fn(state)``: an extra stopping test
+    after each step (``result`` stays successful)."""
     def fn_aux(y, a):
         return fn(y, a), None
 
@@ -226,6 +231,8 @@ def _solve(fn, solver, y0: Float[Array, " n"], args, budget, options=None):
         new_y, new_state, _ = solver.step(fn_aux, y, args, options,
                                           eqx.combine(static, dynamic), tags)
         stop, result = terminate(y, new_state)  # optimistix tests the step's start point
+        if stop_fn is not None:
+            stop = stop | stop_fn(new_state)
         return new_y, n + 1, eqx.partition(new_state, eqx.is_array)[0], stop, result
 
     y, n, dynamic, stop, result = jax.lax.while_loop(
@@ -237,7 +244,7 @@ def _solve(fn, solver, y0: Float[Array, " n"], args, budget, options=None):
 
 @eqx.filter_jit
 def _minimise_batch(objective: Objective, u_c, t_mat, z0, budget, d, var, fixed, noise, rtol,
-                    atol, batch_size: int, method: str = "bfgs"):
+                    atol, gstop, batch_size: int, method: str = "bfgs"):
     """``method`` (BFGS on the loss, or a least-squares solver on the residuals) of every
     (realisation, start) pair: ``z0`` (n_real * n_starts, n) whitened starts,
     realisation-major, ``budget`` (n_real * n_starts,) their step limits (traced: 0 leaves a
@@ -257,7 +264,11 @@ def _minimise_batch(objective: Objective, u_c, t_mat, z0, budget, d, var, fixed,
     def one(z_start, steps, d1, v1, f1):
         args = (d1, v1, f1)
         if method == "bfgs":
-            z, state, result, n = _solve(fn, solver, z_start, args, steps)
+            # stopped also where the gradient (at the accepted point, whitened) is below
+            # gstop: the Cauchy test can crawl on along a flat valley at the optimum
+            z, state, result, n = _solve(
+                fn, solver, z_start, args, steps,
+                stop_fn=lambda st: jnp.sqrt(jnp.sum(st.f_info.grad ** 2)) <= gstop)
             # the gradient at the last accepted point (the solver's own: no extra
             # evaluation), unless the fit did not move (budget 0: no gradient evaluated)
             loss, grad = jax.lax.cond(n > 0, lambda: (fn(z, args), state.f_info.grad),
@@ -306,7 +317,10 @@ class BFGSOptions:
     the fits of the first run first, the preconditioner is recomputed at their best, and
     every realisation (the first again) starts from where the first's fits ended: each then
     only moves by its noise (``num_steps`` counts both runs for the first; ``whiten`` is the
-    new preconditioner); False (default): every realisation from the starts."""
+    new preconditioner); False (default): every realisation from the starts. ``gstop``: BFGS
+    also stops (successfully) where the whitened gradient norm is at most this (0: only
+    optimistix's Cauchy test, which can crawl on for hundreds of steps at an optimum with a
+    flat direction)."""
 
     rtol: float = 1e-8
     atol: float = 1e-5
@@ -318,6 +332,7 @@ class BFGSOptions:
     screen_steps: int | None = None
     keep: int = 2
     warm_start: bool = False
+    gstop: float = DEFAULT_GSTOP
 
     #: the optimistix solver (:data:`_SOLVERS`)
     method = "bfgs"
@@ -342,7 +357,7 @@ class BFGSOptions:
                             f"{type(self.warm_start).__name__}")
         if not is_int(self.keep) or self.keep < 1:
             raise ValueError(f"keep must be an integer >= 1, got {self.keep!r}")
-        for name in ("rtol", "atol", "gtol"):
+        for name in ("rtol", "atol", "gtol", "gstop"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")
@@ -489,7 +504,8 @@ def _solver_args(data: CutoutData, solver: BFGSOptions, first_only: bool = False
         d, var = (np.broadcast_to(np.asarray(a[:1]), a.shape) for a in (d, var))
         fixed = None if fixed is None else np.broadcast_to(np.asarray(fixed[:1]), fixed.shape)
     return (d, var, fixed, data.noise, jnp.asarray(solver.rtol, jnp.float64),
-            jnp.asarray(solver.atol, jnp.float64), solver.loop_batch_size, solver.method)
+            jnp.asarray(solver.atol, jnp.float64), jnp.asarray(solver.gstop, jnp.float64),
+            solver.loop_batch_size, solver.method)
 
 
 def evaluate(objective: Objective, points, data: CutoutData, *, n_starts: int = 1,
