@@ -209,9 +209,10 @@ def test_vmapped_fit_equals_separate_fits(mock, noiseless_fit):
 
 
 def test_broken_fit_is_reported_not_converged(mock, noiseless_fit):
-    # tolerances that cannot be met: the fit runs into max_steps and says so
+    # tolerances that cannot be met (the Cauchy test's and the gradient stop's): the fit
+    # runs into max_steps and says so
     r = fit_cab(mock, init="truth", images=mock.model, max_steps=MAX_STEPS, rtol=0.0,
-                atol=0.0)
+                atol=0.0, gstop=0.0)
     assert not r.converged_all and r.n_converged == 0
     assert r.steps[0, 0] == MAX_STEPS
     assert np.all(np.isnan(r.log_flux_ratios))  # no estimator from failed fits
