@@ -77,8 +77,10 @@ DEFAULT_PRIOR_WIDTH = 10.0
 #: the default largest whitened gradient norm of a converged fit (module docstring)
 DEFAULT_GTOL = 0.1
 #: the default whitened gradient norm below which BFGS stops (BFGSOptions.gstop): there
-#: the loss is within ~gstop² / (2 lambda_min) <= 5e-11 of a quadratic optimum (lambda_min
-#: >= 1 / prior_width² = 0.01 after whitening)
+#: the loss is within ~gstop² / (2 lambda_min) of a quadratic optimum, lambda_min the
+#: smallest whitened Hessian eigenvalue at the end (~1 near the start's curvature; down to
+#: ~1e-6 in the flattest certified CAB fits, results §15: 5e-7), below the loss change the
+#: Cauchy test already accepts (atol + rtol |loss| ~ 1e-5)
 DEFAULT_GSTOP = 1e-6
 
 
