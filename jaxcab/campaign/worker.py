@@ -55,7 +55,6 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
     t0 = time.perf_counter()
     # NUTS with sample = true; otherwise the Laplace (Fisher) covariance at the best fit
     nuts = fit["sample"] is True
-    fit = {**FIT_DEFAULTS, **fit}  # tasks of stores made before the late options lack them
     r = fit_macromodel(mock, model, seed, init=fit["macro_init"], n_starts=fit["macro_starts"],
                        max_steps=fit["max_steps"], sample=True if nuts else "laplace",
                        sample_options=_nuts_options(fit),
@@ -95,8 +94,6 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     sigma_s = float(fit["sigma_s"])
     c = float(np.sqrt(fit["pcc"])) * sigma_s
     t0 = time.perf_counter()
-    # tasks of stores made before the late options lack them: their defaults
-    fit = {**FIT_DEFAULTS, **fit}
     size = fit["cab_cutout_size"]
     if size:
         mock = with_cutout_size(mock, size)
@@ -166,7 +163,7 @@ def run_task(task: dict) -> dict:
 
     t_start = time.perf_counter()
     tk = Task.from_dict(task)
-    fit = tk.fit
+    fit = {**FIT_DEFAULTS, **tk.fit}  # tasks of stores made before the late options lack them
     mock = tk.mock.build()
     mock_s = time.perf_counter() - t_start
     out = {"id": tk.id, "group": tk.group, "case": tk.mock.case, "seed": tk.mock.seed,

@@ -139,18 +139,28 @@ def hessian_vector_product(objective: Objective, u, v, data: CutoutData):
     return jax.jvp(lambda w: jax.grad(objective)(w, data), (u,), (v,))[1]
 
 
+def _fd_points(u, step: float) -> np.ndarray:
+    """``(2 n, n)``: ``u + step e_i`` then ``u - step e_i`` (the central differences'
+    points)."""
+    u = np.asarray(u, dtype=float)
+    eye = step * np.eye(u.size)
+    return np.concatenate([u + eye, u - eye])
+
+
+def _fd_from_gradients(grads, step: float) -> np.ndarray:
+    """The symmetrised central-difference Hessian from the gradients ``(2 n, n)`` at
+    :func:`_fd_points`."""
+    grads = np.asarray(grads, dtype=float)
+    n = grads.shape[1]
+    hess = (grads[:n] - grads[n:]) / (2.0 * step)
+    return 0.5 * (hess + hess.T)
+
+
 def fd_hessian_of(grad_fn, u, step: float = 1e-4) -> np.ndarray:
     """Symmetrised Hessian of a function by central differences of its (compiled) gradient
     ``grad_fn(u) -> (n,)``: 2 n gradient calls."""
-    u = np.asarray(u, dtype=float)
-    n = u.size
-    hess = np.empty((n, n))
-    for i in range(n):
-        e = np.zeros(n)
-        e[i] = step
-        hess[i] = (np.asarray(grad_fn(jnp.asarray(u + e)))
-                   - np.asarray(grad_fn(jnp.asarray(u - e)))) / (2.0 * step)
-    return 0.5 * (hess + hess.T)
+    return _fd_from_gradients([np.asarray(grad_fn(jnp.asarray(p)))
+                               for p in _fd_points(u, step)], step)
 
 
 def fd_hessian(objective: Objective, data: CutoutData, u,
@@ -538,11 +548,9 @@ def evaluated_hessian(objective: Objective, data: CutoutData, u, *, n_starts: in
     """``(loss(u), Hessian)`` on the first data set by central differences (step ``step``)
     of the gradients of :func:`evaluate` (the fit's own compiled program; 2 n + 1 points)."""
     u = np.asarray(u, dtype=float)
-    eye = step * np.eye(u.size)
-    loss, grad = evaluate(objective, np.concatenate([u[None], u + eye, u - eye]), data,
+    loss, grad = evaluate(objective, np.concatenate([u[None], _fd_points(u, step)]), data,
                           n_starts=n_starts, solver=solver)
-    hess = (grad[1:u.size + 1] - grad[u.size + 1:]) / (2.0 * step)
-    return float(loss[0]), 0.5 * (hess + hess.T)
+    return float(loss[0]), _fd_from_gradients(grad[1:], step)
 
 
 #: the option keywords of :func:`minimise` that are :class:`BFGSOptions` fields
