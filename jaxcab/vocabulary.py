@@ -33,8 +33,10 @@ SOLVERS = ("bfgs", *LEAST_SQUARES_SOLVERS)
 #: the CAB deflectors (:class:`~jaxcab.fit.setups.CABModel`): SIE + MST, SIS + MST, SIE + MST
 #: with free 2nd and 3rd tangential derivatives of lambda_tan (CurvedArcTan3)
 CAB_DEFLECTORS = ("sie", "sis", "tan3")
-#: what a calibration's CAB fits are made on (:mod:`jaxcab.campaign.calibrate`)
-CAB_IMAGES = ("noisy", "noiseless")
+#: what a campaign's CAB fits are made on (:mod:`jaxcab.campaign.worker`): noise realisations
+#: of the mock's noiseless model, that model itself (calibrations), or residual resamplings of
+#: the CAB's starting macromodel fit on the one observed image (what a user can do)
+CAB_IMAGES = ("noisy", "noiseless", "residuals")
 
 
 class JaxcabDeprecationWarning(DeprecationWarning):

@@ -81,18 +81,21 @@ FIT_DEFAULTS: dict[str, Any] = dict(
     polish="none",          # "none" | a least-squares method run where the solver stopped
                             # with a large gradient (BFGSOptions.polish)
     cab_images="noisy",     # "noisy" (noise realisations) | "noiseless" (the mock's model,
-                            # the data's variance: the bias alone, for calibrations)
+                            # the data's variance: the bias alone, for calibrations) |
+                            # "residuals" (resampled residuals of the CAB's start fit, a user's)
     cab_sersic_core=0.0,    # the CAB's Sérsic soft core: arcsec >= 0 | "auto" (a quarter of a
                             # sample: jaxcab.fit.setups.sample_core)
     macro_screen=0,         # the macromodel's start screen: BFGS steps before only the best
                             # starts go on (BFGSOptions.screen_steps); 0: every start to the end
+    blind=False,            # fit an Observation of the mock without its truth (a user's view:
+                            # any use of the truth raises); the truth enters the record only
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
 #: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
 _LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size", "cab_deflector", "certify",
-              "solver", "cab_images", "polish", "cab_sersic_core", "macro_screen")
+              "solver", "cab_images", "polish", "cab_sersic_core", "macro_screen", "blind")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -214,8 +217,10 @@ def _check_fit(fit: dict, where: str) -> dict:
                          ("cab_images", CAB_IMAGES)):
         if out[key] not in allowed:
             raise ValueError(f"{where}: fit.{key} must be one of {allowed}, got {out[key]!r}")
-    if not isinstance(out["certify"], bool):
-        raise ValueError(f"{where}: fit.certify must be true or false, got {out['certify']!r}")
+    for key in ("certify", "blind"):
+        if not isinstance(out[key], bool):
+            raise ValueError(f"{where}: fit.{key} must be true or false, got {out[key]!r}")
+    _check_truth_free(out, where)
     core = out["cab_sersic_core"]
     if not (core == "auto" or _non_negative(core)):
         raise ValueError(f"{where}: fit.cab_sersic_core must be a number >= 0 (arcsec) or "
@@ -226,6 +231,28 @@ def _check_fit(fit: dict, where: str) -> dict:
             raise ValueError(f"{where}: fit.{key} must be a finite number >= 0 (pcc <= 1), "
                              f"got {v!r}")
     return out
+
+
+def _check_truth_free(fit: dict, where: str) -> None:
+    """``cab_images = "residuals"`` needs a macromodel start; ``blind = true`` every option
+    that reads the truth off (``ValueError`` naming the first that does)."""
+    cab = "cab" in fit["methods"]
+    if cab and fit["cab_images"] == "residuals" and fit["cab_init"] == "truth":
+        raise ValueError(f"{where}: fit.cab_images = \"residuals\" resamples the residuals of "
+                         f"the CAB's start fit: set fit.cab_init to one of {MODELS}")
+    if not fit["blind"]:
+        return
+    reads_truth = [
+        ("macro_init", fit["macro_init"] == "truth" and any(m in MODELS for m in fit["methods"]),
+         '"generic"'),
+        ("cab_init", cab and fit["cab_init"] == "truth", f"one of {MODELS}"),
+        ("cab_images", cab and fit["cab_images"] != "residuals", '"residuals"'),
+        ("cab_cutout_size", cab and fit["cab_cutout_size"] != 0, "0"),
+    ]
+    for key, bad, allowed in reads_truth:
+        if bad:
+            raise ValueError(f"{where}: fit.blind = true fits without the truth, but fit.{key} "
+                             f"= {fit[key]!r} reads it: set it to {allowed}")
 
 
 #: make_mock keywords that are not DEFAULTS / lens-prior overrides

@@ -22,6 +22,13 @@ covariance = Fisher (Laplace) forecast at the best fit (``fit_macromodel(sample=
 the mock's noiseless model as expected data); CAB Sigma_stat = the
 empirical covariance of the converged realisations / their number (the standard error of
 their mean; the paper's Sigma_MCMC / N_s counterpart) + Sigma_sys(sigma_s, c) of the spec.
+
+What the fits see. By default the :class:`~jaxcab.mocks.Mock`. With ``cab_images =
+"residuals"`` or ``blind = true`` an :class:`~jaxcab.observation.Observation` of it (data,
+instrument, image positions, cutouts): the macromodels' Laplace covariance is then taken on
+the data, and the CAB's N_s data sets are residual resamplings of its starting macromodel fit
+(the paper's recipe for real data). ``blind = true`` drops the truth from that Observation,
+so that any use of it raises; the truth enters the record only after the fits.
 """
 
 from __future__ import annotations
@@ -73,16 +80,30 @@ def _macro(mock, model: str, seed: int, fit: dict) -> tuple[dict, object]:
     return out, r
 
 
-def cab_images(mock, fit: dict, seed: int) -> np.ndarray:
+def cab_images(mock, fit: dict, seed: int) -> np.ndarray | None:
     """The frames a task's CAB fit is made on ``(N_s, ny, nx)``: the mock's noiseless model
     (``cab_images = "noiseless"``) or ``n_realizations`` noise realisations drawn with the
-    task's ``seed`` (``fit_cab``'s own draw), so a script can refit the same images."""
+    task's ``seed`` (``fit_cab``'s own draw), so a script can refit the same images; None for
+    ``"residuals"`` (``fit_cab`` on the Observation resamples its start fit's residuals)."""
     import jax
 
     fit = {**FIT_DEFAULTS, **fit}
+    if fit["cab_images"] == "residuals":
+        return None
     if fit["cab_images"] == "noiseless":
         return np.asarray(mock.model)[None]
     return np.asarray(mock.noise_realizations(fit["n_realizations"], jax.random.PRNGKey(seed)))
+
+
+def fit_source(mock, fit: dict):
+    """What a task's fits are given: the mock, or (``cab_images = "residuals"`` or ``blind``)
+    its :class:`~jaxcab.observation.Observation`, without the truth when ``blind``."""
+    from jaxcab.observation import Observation
+
+    fit = {**FIT_DEFAULTS, **fit}
+    if fit["blind"] or fit["cab_images"] == "residuals":
+        return Observation.from_mock(mock, keep_truth=not fit["blind"])
+    return mock
 
 
 def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
@@ -97,7 +118,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
     size = fit["cab_cutout_size"]
     if size:
         mock = with_cutout_size(mock, size)
-    r = fit_cab(mock, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
+    source = fit_source(mock, fit)
+    r = fit_cab(source, fit["n_realizations"], init, seed, n_starts=fit["cab_starts"],
                 sample=fit["sample"], images=cab_images(mock, fit, seed),
                 sample_options=_nuts_options(fit), sigma_s=sigma_s, c=c,
                 exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
@@ -166,17 +188,19 @@ def run_task(task: dict) -> dict:
     fit = {**FIT_DEFAULTS, **tk.fit}  # tasks of stores made before the late options lack them
     mock = tk.mock.build()
     mock_s = time.perf_counter() - t_start
-    out = {"id": tk.id, "group": tk.group, "case": tk.mock.case, "seed": tk.mock.seed,
-           "requested_configuration": tk.mock.configuration,
-           "p_min_target": float(tk.mock.p_min), **_truth_record(mock), "fits": {}}
-    macro = {}
+    fits, macro = {}, {}
     for method in fit["methods"]:
         if method == "cab":
             init = "truth" if fit["cab_init"] == "truth" else macro[fit["cab_init"]]
-            out["fits"]["cab"] = _cab(mock, init, fit["cab_init"], tk.mock.seed, fit)
+            fits["cab"] = _cab(mock, init, fit["cab_init"], tk.mock.seed, fit)
         else:
-            out["fits"][method], macro[method] = _macro(mock, method, tk.mock.seed, fit)
-    out["timings"] = {"mock_s": mock_s, "total_s": time.perf_counter() - t_start}
+            fits[method], macro[method] = _macro(fit_source(mock, fit), method, tk.mock.seed,
+                                                 fit)
+    # the truth is read here, after the fits
+    out = {"id": tk.id, "group": tk.group, "case": tk.mock.case, "seed": tk.mock.seed,
+           "requested_configuration": tk.mock.configuration,
+           "p_min_target": float(tk.mock.p_min), **_truth_record(mock), "fits": fits,
+           "timings": {"mock_s": mock_s, "total_s": time.perf_counter() - t_start}}
     return out
 
 
