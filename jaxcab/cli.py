@@ -55,7 +55,8 @@ def _add_demo(sub) -> None:
     p.add_argument("--out", default="jaxcab_demo", help="output folder (default: jaxcab_demo)")
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_const", dest="size", const="quick",
-                      help="CI-sized: smaller cutouts, 10 realisations, short NUTS")
+                      help="a few minutes: 16 px cutouts, 10 realisations, Laplace sigmas "
+                           "(no NUTS)")
     size.add_argument("--full", action="store_const", dest="size", const="full",
                       help="the paper's sizes (200 x 200 px, 40 px cutouts, real hosts): slow")
     size.add_argument("--tiny", action="store_const", dest="size", const="tiny",
