@@ -10,9 +10,12 @@ done (``<out>/<case>/mock.npz``, ``fit_epl_shear.npz``, ``fit_cab.npz``); ``resu
 reuses them (also the ``fit_macro.npz`` of older runs), so an interrupted run loses nothing
 finished.
 
-Sizes (:data:`SIZES`): ``"tiny"`` (tests), ``"quick"`` (CI), ``"standard"`` (the default:
+Sizes (:data:`SIZES`): ``"tiny"`` (tests), ``"quick"`` (the README's command; the sigmas
+from the Fisher matrix at the best fits instead of NUTS), ``"standard"`` (the default:
 minutes on 2 cores), ``"full"`` (the paper's set-up: 200 x 200 pixels, 40-pixel cutouts,
 real AEGIS hosts, supersampling 3, 30 realisations; tens of minutes to hours on 2 cores).
+A size's ``sigma`` (default ``"nuts"``, the paper's) goes to
+:func:`~jaxcab.report.run_fit` as ``macro_sigma`` and ``cab_sigma``.
 """
 
 from __future__ import annotations
@@ -46,8 +49,8 @@ SIZES: dict[str, dict] = {
                  n_starts=1, max_steps=150, nuts=dict(num_warmup=10, num_samples=10,
                                                      chunk_size=10)),
     "quick": dict(mock=dict(_SMALL, cutout_size=16), p_min=1000.0, n_realizations=10,
-                  n_starts=2, max_steps=300, nuts=dict(num_warmup=100, num_samples=100,
-                                                       chunk_size=50)),
+                  n_starts=2, max_steps=300, sigma="laplace",
+                  nuts=dict(num_warmup=100, num_samples=100, chunk_size=50)),
     "standard": dict(mock=dict(_SMALL, cutout_size=18), p_min=1000.0, n_realizations=30,
                      n_starts=4, max_steps=300, nuts=dict(num_warmup=150, num_samples=200,
                                                           chunk_size=100)),
@@ -80,20 +83,27 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
         raise ValueError(f"size must be one of {tuple(SIZES)}, got {size!r}")
     macro_init = macro_init_name(MACRO_INIT if macro_init is None else macro_init)
     s = SIZES[size]
+    sigma = s.get("sigma", "nuts")
     out = Path(out_dir)
     t0 = time.perf_counter()
     n_steps = 3 * len(cases) + 1
     step = iter(range(1, n_steps + 1))
     say = lambda msg: log(f"[{next(step)}/{n_steps}] {msg}  ({time.perf_counter() - t0:.0f} s)")  # noqa: E731
+    how = (f"NUTS {s['nuts']['num_warmup']} + {s['nuts']['num_samples']} steps"
+           if sigma == "nuts" else "Laplace sigmas")
     log(f"jaxcab flux-ratio demo, size {size!r}: {len(cases)} mocks, EPL + shear and CAB "
-        f"({s['n_realizations']} noise realisations), NUTS {s['nuts']['num_warmup']} + "
-        f"{s['nuts']['num_samples']} steps")
+        f"({s['n_realizations']} noise realisations), {how}")
     if macro_init == "truth":
         log("NOTE: the macromodel fits start at the TRUE lens (init='truth'; set "
             "jaxcab.demo.MACRO_INIT = 'generic' or --macro-init generic to start from the "
             "data)")
-    log("NOTE: macromodel sigma = 50% half-width of its NUTS posterior (the paper's); CAB "
-        "Sigma_stat from NUTS on one realisation + Sigma_sys")
+    if sigma == "nuts":
+        log("NOTE: macromodel sigma = 50% half-width of its NUTS posterior (the paper's); CAB "
+            "Sigma_stat from NUTS on one realisation + Sigma_sys")
+    else:
+        log("NOTE: macromodel sigma = 50% half-width of the Laplace (Fisher) Gaussian at the "
+            "best fit; CAB Sigma_stat from the Fisher matrix of one realisation + Sigma_sys "
+            "(the paper's NUTS: plain `jaxcab demo`)")
     folders = []
     for case, conf, seed in cases:
         folder = out / case
@@ -108,8 +118,8 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
         log(f"      {mock.truth.configuration}, SNR_arc = {mock.snr_arc:.0f}, P_min = "
             f"{mock.p_min:.0f}, cutouts {[c.ny for c in mock.cutouts]} px")
         common = dict(seed=seed, macro_init=macro_init, nuts=s["nuts"], n_starts=s["n_starts"],
-                      max_steps=s["max_steps"], log=log)
-        say(f"{case}: EPL + shear fit + NUTS")
+                      max_steps=s["max_steps"], macro_sigma=sigma, cab_sigma=sigma, log=log)
+        say(f"{case}: EPL + shear fit" + (" + NUTS" if sigma == "nuts" else ""))
         macro_file = find_fit_file(folder, "epl_shear") if resume else None
         if macro_file is not None:
             macro = load_fit(macro_file)[0]
@@ -117,7 +127,8 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
         else:
             macro, view, info = run_fit(mock, "epl_shear", **common)
             save_fit(folder, "epl_shear", macro, view, info)
-        say(f"{case}: CAB fits of {s['n_realizations']} realisations + NUTS")
+        say(f"{case}: CAB fits of {s['n_realizations']} realisations"
+            + (" + NUTS" if sigma == "nuts" else ""))
         if not (resume and (folder / "fit_cab.npz").is_file()):
             cab, view, info = run_fit(mock, "cab", cab_init=macro,
                                       n_realizations=s["n_realizations"], **common)
