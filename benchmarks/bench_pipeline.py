@@ -234,6 +234,9 @@ def parse(argv=None):
     ap.add_argument("--report", metavar="JSON", help="print the tables of an earlier run's JSON")
     ap.add_argument("--no-screen", action="store_true",
                     help="the macromodel's starts all run to the end (screen_steps=None)")
+    ap.add_argument("--resample", default="cab", choices=("cab", "macro"),
+                    help="fit_cab's resample: whose residuals the realisations resample "
+                         "(the session-14 runs: macro)")
     ap.add_argument("--cab-warm-start", action="store_true",
                     help="fit_cab(warm_start=True): the realisations start from the first's fit")
     ap.add_argument("--no-log-compiles", action="store_true",
@@ -318,6 +321,7 @@ def main(argv=None):
 
     with phases("fit_cab (N realisations, sample='laplace')") as row:
         cab = fit_cab(obs, n_realizations=size["n_realizations"], init=macro, seed=args.seed,
+                      resample=args.resample,
                       sample="laplace", warm_start=args.cab_warm_start)
         row.update(resample_s=t_resample.total, compile_s=cab.compile_s, run_s=cab.run_s,
                    laplace_s=t_laplace.total, n_converged=int(cab.n_converged),

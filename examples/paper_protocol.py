@@ -110,6 +110,25 @@ def truth_start_table(blind: list[dict], truth: list[dict]) -> list[str]:
     return out
 
 
+def cab_vs_start_table(results: list[dict]) -> list[str]:
+    """Per mock: how far the CAB's ratios are from the truth and from the EPL + shear fit it
+    started from (and whose residuals its realisations may resample)."""
+    out = ["| mock | CAB data sets | rms (CAB - truth) | rms (EPL+shear - truth) | "
+           "rms (CAB - EPL+shear) |", "|---|---|---|---|---|"]
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
+    for r in sorted(results, key=lambda r: (r["case"], r["seed"])):
+        cab, epl = r["fits"].get("cab"), r["fits"].get("epl_shear")
+        if cab is None or epl is None:
+            continue
+        fc, fe, ft = (np.asarray(v, float) for v in (cab["F_pred"], epl["F_pred"], r["F_true"]))
+        how = cab.get("resample", "macro") if cab.get("images") == "residuals" else cab.get(
+            "images", "noisy")
+        out.append(f"| {r['case']} {r['configuration']} P_min {r['p_min_target']:.0f} seed "
+                   f"{r['seed']} | {how} | {rms(fc - ft):.3f} | {rms(fe - ft):.3f} | "
+                   f"{rms(fc - fe):.3f} |")
+    return out
+
+
 def timing_lines(results: list[dict]) -> list[str]:
     tot = np.array([r["timings"]["total_s"] for r in results])
     out = [f"Tasks finished: {len(results)}. Time per mock (whole task: mock, macromodels, CAB "
@@ -151,7 +170,12 @@ def main() -> None:
                f"Same mocks, same data; loss = -log L + the fit's weak start prior. A fit from "
                f"the data {LOSS_GAP:g} or more above the truth start's missed the optimum.\n",
                *truth_start_table(results, truth), ""]
-    md += ["## Time\n", *timing_lines(results), ""]
+    md += ["## The CAB against the macromodel it starts from\n",
+           "With `cab_resample = \"macro\"` the CAB's 30 data sets are the EPL + shear fit's "
+           "model plus its resampled residuals: if its ratios sit nearer the EPL + shear "
+           "fit's than the truth, they inherit that fit's bias.\n",
+           *cab_vs_start_table(results), "",
+           "## Time\n", *timing_lines(results), ""]
     (out / "protocol.md").write_text("\n".join(md) + "\n")
     print((out / "protocol.md").read_text())
 

@@ -112,7 +112,8 @@ def fit_lens(q, args, folder: Path) -> tuple[dict, object, object]:
     if args.cab:
         t1 = time.time()
         cab = jaxcab.fit_cab(q.observation, n_realizations=args.cab, init=macro,
-                             max_steps=args.max_steps, sample="laplace", certify=True)
+                             max_steps=args.max_steps, sample="laplace", certify=True,
+                             resample=args.resample)
         times["cab_s"] = time.time() - t1
         print(f"  CAB: {times['cab_s']:.0f} s, {int(np.sum(cab.converged))}/{args.cab} "
               "converged", flush=True)
@@ -332,6 +333,10 @@ def main() -> None:
     ap.add_argument("--root", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=Path("examples/results/real_quads"))
     ap.add_argument("--cab", type=int, default=30, help="CAB residual resamplings (0: none)")
+    ap.add_argument("--resample", default="cab", choices=("cab", "macro"),
+                    help="whose residuals the CAB realisations resample: the CAB's own fit of "
+                         "the image (default) or the macromodel's (every committed run before "
+                         "2026-12-25)")
     ap.add_argument("--init", default="published",
                     help="published, generic, or the path of an earlier fit's macro.npz")
     ap.add_argument("--model", choices=("epl_shear", "epl_shear_multipoles"),

@@ -37,6 +37,9 @@ CAB_DEFLECTORS = ("sie", "sis", "tan3")
 #: of the mock's noiseless model, that model itself (calibrations), or residual resamplings of
 #: the CAB's starting macromodel fit on the one observed image (what a user can do)
 CAB_IMAGES = ("noisy", "noiseless", "residuals")
+#: whose residuals fit_cab resamples on an Observation: the CAB's own fit of the image, or the
+#: macromodel it starts from
+CAB_RESAMPLE = ("cab", "macro")
 
 
 class JaxcabDeprecationWarning(DeprecationWarning):

@@ -176,12 +176,26 @@ def test_residual_realizations(macro):
 @pytest.mark.slow
 def test_fit_cab_resamples_residuals(mock, macro):
     obs, fit = macro
-    res = fit_cab(obs, n_realizations=3, init=fit, seed=1, max_steps=STEPS)
-    assert res.per_realization.shape == (3, 6)
     _, problem, data = _problem_and_data(obs)
+    # resample="macro": the macromodel's model plus its resampled residuals
+    res = fit_cab(obs, n_realizations=3, init=fit, seed=1, max_steps=STEPS, resample="macro")
+    assert res.per_realization.shape == (3, 6)
     imgs = residual_realizations(jax.random.PRNGKey(1), problem, data, fit.model, fit.params, 3)
     direct = fit_cab(obs, init=fit, images=imgs.images, seed=1, max_steps=STEPS)
     np.testing.assert_array_equal(direct.per_realization, res.per_realization)
+    # resample="cab" (default): the CAB's own fit of the image, its model plus its residuals,
+    # every realisation started from that fit
+    steps = 300  # the fit of the image must converge: its residuals stand for the noise
+    own = fit_cab(obs, n_realizations=3, init=fit, seed=1, max_steps=steps)
+    first = fit_cab(obs, init=fit, images=np.asarray(obs.data), seed=1, max_steps=steps)
+    assert first.converged[0]
+    p0 = {k: v[0] for k, v in first.params.items()}
+    imgs = residual_realizations(jax.random.PRNGKey(1), problem, data, first.model, p0, 3)
+    direct = fit_cab(obs, init=(first.model, p0), images=imgs.images, seed=1, max_steps=steps)
+    np.testing.assert_array_equal(direct.per_realization, own.per_realization)
+    assert not np.array_equal(own.per_realization, res.per_realization)
+    with pytest.raises(ValueError, match="resample must be one of"):
+        fit_cab(obs, init=fit, resample="data")
 
 
 def test_hand_built_gaussian_psf_and_grid_checks():

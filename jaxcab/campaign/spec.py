@@ -47,6 +47,7 @@ from jaxcab.stats import DEFAULT_PCC, DEFAULT_SIGMA_S
 from jaxcab.vocabulary import (
     CAB_DEFLECTORS,
     CAB_IMAGES,
+    CAB_RESAMPLE,
     LEAST_SQUARES_SOLVERS,
     MACRO_INITS,
     METHODS,
@@ -89,13 +90,16 @@ FIT_DEFAULTS: dict[str, Any] = dict(
                             # starts go on (BFGSOptions.screen_steps); 0: every start to the end
     blind=False,            # fit an Observation of the mock without its truth (a user's view:
                             # any use of the truth raises); the truth enters the record only
+    cab_resample="macro",   # with cab_images = "residuals": whose residuals (fit_cab's
+                            # resample): "macro" (the start fit's) | "cab" (the CAB's own fit)
 )
 """Fit options of a task (``[fit]`` / ``[group.fit]``)."""
 
 #: options added after campaigns were run: left out of the task-id hash at their defaults, so
 #: the ids (and stored results) of the specs that predate them stay the same
 _LATE_KEYS = ("cab_exclude", "cab_n_max", "cab_cutout_size", "cab_deflector", "certify",
-              "solver", "cab_images", "polish", "cab_sersic_core", "macro_screen", "blind")
+              "solver", "cab_images", "polish", "cab_sersic_core", "macro_screen", "blind",
+              "cab_resample")
 
 _GROUP_KEYS = {"label", "suite", "n", "seed", "case", "cases", "mock", "fit", "p_min"}
 _TOP_KEYS = {"name", "description", "mock", "fit", "group"}
@@ -214,7 +218,7 @@ def _check_fit(fit: dict, where: str) -> dict:
                          f"pixels, got {out['cab_cutout_size']}")
     for key, allowed in (("cab_deflector", CAB_DEFLECTORS), ("solver", SOLVERS),
                          ("polish", ("none", *LEAST_SQUARES_SOLVERS)),
-                         ("cab_images", CAB_IMAGES)):
+                         ("cab_images", CAB_IMAGES), ("cab_resample", CAB_RESAMPLE)):
         if out[key] not in allowed:
             raise ValueError(f"{where}: fit.{key} must be one of {allowed}, got {out[key]!r}")
     for key in ("certify", "blind"):

@@ -26,9 +26,10 @@ their mean; the paper's Sigma_MCMC / N_s counterpart) + Sigma_sys(sigma_s, c) of
 What the fits see. By default the :class:`~jaxcab.mocks.Mock`. With ``cab_images =
 "residuals"`` or ``blind = true`` an :class:`~jaxcab.observation.Observation` of it (data,
 instrument, image positions, cutouts): the macromodels' Laplace covariance is then taken on
-the data, and the CAB's N_s data sets are residual resamplings of its starting macromodel fit
-(the paper's recipe for real data). ``blind = true`` drops the truth from that Observation,
-so that any use of it raises; the truth enters the record only after the fits.
+the data, and the CAB's N_s data sets are resampled residuals of a fit of the one image (the
+paper's recipe for real data): of the starting macromodel (``cab_resample = "macro"``, the
+default) or of the CAB's own fit (``"cab"``). ``blind = true`` drops the truth from that
+Observation, so that any use of it raises; the truth enters the record only after the fits.
 """
 
 from __future__ import annotations
@@ -124,7 +125,7 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
                 sample_options=_nuts_options(fit), sigma_s=sigma_s, c=c,
                 exclude=None if fit["cab_exclude"] == "none" else fit["cab_exclude"],
                 n_max=fit["cab_n_max"], cab=fit["cab_deflector"], certify=fit["certify"],
-                sersic_core=fit["cab_sersic_core"],
+                sersic_core=fit["cab_sersic_core"], resample=fit["cab_resample"],
                 solver=solver_options(fit["solver"], max_steps=fit["max_steps"],
                                       polish=None if fit["polish"] == "none"
                                       else LeastSquaresOptions(method=fit["polish"])))
@@ -147,7 +148,8 @@ def _cab(mock, init, init_name: str, seed: int, fit: dict) -> dict:
             "grad_norm": _list(r.grad_norm), "hess_min": _list(r.hess_min),
             "hess_max": _list(r.hess_max), "certified": _list(r.certified),
             "deflector": r.model.deflector, "solver": fit["solver"], "polish": fit["polish"],
-            "images": fit["cab_images"], "sersic_core": r.model.sersic_core,
+            "images": fit["cab_images"], "resample": fit["cab_resample"],
+            "sersic_core": r.model.sersic_core,
             "magnifications": np.asarray(jax.vmap(r.model.magnifications)(
                 {k: np.asarray(v) for k, v in r.params.items()})).tolist(),
             "time_s": time.perf_counter() - t0}

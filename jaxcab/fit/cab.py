@@ -35,7 +35,7 @@ from jaxcab.fit.setups import core_option
 from jaxcab.fit.uncertainty import DEFAULT_SIGMA_S, cab_laplace, cab_uncertainty
 from jaxcab.observation import Observation
 from jaxcab.stats import geometric_median
-from jaxcab.vocabulary import CAB_DEFLECTORS
+from jaxcab.vocabulary import CAB_DEFLECTORS, CAB_RESAMPLE
 
 
 def fit_cab(
@@ -57,6 +57,7 @@ def fit_cab(
     cab: str | None = None,
     sersic_core: float | str | None = None,
     certify: bool = False,
+    resample: str = "cab",
     **minimise_options: Any,
 ) -> CABResult:
     """CAB fits of ``n_realizations`` noise realisations of the mock's noiseless model
@@ -94,7 +95,12 @@ def fit_cab(
     :class:`FitResult`'s or a ``(CABModel, params)`` pair's own; the truth: no core). ``certify``:
     certify each realisation's best fit (:func:`~jaxcab.fit.certify.certify`: gradient and
     Hessian, n Hessian-vector products each);
-    ``converged`` then also needs a positive-definite Hessian. Other keywords go to
+    ``converged`` then also needs a positive-definite Hessian. ``resample`` (an Observation
+    without ``images``): whose residuals the realisations resample, ``"cab"`` (default: a CAB
+    fit of the observed image from ``init`` first, then ``n_realizations`` fits of its model
+    plus resampled residuals, each started from it) or ``"macro"`` (the ``init`` macromodel's
+    model plus its residuals: the realisations then carry the macromodel's arcs, so the CAB's
+    ratios follow the macromodel's, biased where it is). Other keywords go to
     :func:`~jaxcab.fit.optimise.minimise` (``solver=``, or the fields of
     :class:`~jaxcab.fit.optimise.BFGSOptions`, ``whiten``, ``prior_width``; e.g.
     ``warm_start=True``: the other realisations start from the first's fit). ``TypeError``
@@ -107,21 +113,32 @@ def fit_cab(
     check_source(mock_or_data)
     if cab is not None and cab not in CAB_DEFLECTORS:
         raise ValueError(f"cab must be one of {CAB_DEFLECTORS}, got {cab!r}")
+    if resample not in CAB_RESAMPLE:
+        raise ValueError(f"resample must be one of {CAB_RESAMPLE}, got {resample!r}")
     if images is None:
         if n_realizations < 1:
             raise ValueError(f"n_realizations must be >= 1, got {n_realizations}")
         if isinstance(mock_or_data, Observation):
-            # real data (paper §3.2.3 footnote): resample the residuals of the macro fit
+            # real data (paper §3.2.3 footnote): resample the residuals of an acceptable fit
             if not isinstance(init, FitResult):
                 raise ValueError(
                     "fit_cab on an Observation draws its noise realisations from the "
                     "residuals of an acceptable fit: pass init=<FitResult of fit_macromodel> "
                     "or the data sets as images="
                 )
-            observed = fit_inputs(mock_or_data)
-            images = residual_realizations(
-                jax.random.PRNGKey(seed), observed.problem, observed.data, init.model,
-                init.params, n_realizations).images
+            kw = dict(n_starts=n_starts, max_steps=max_steps, lens_light=lens_light,
+                      exclude=exclude, n_max=n_max, cab=cab, sersic_core=sersic_core,
+                      certify=certify, **minimise_options)
+            if resample == "cab":
+                if isinstance(exclude, str):  # placed with the macromodel, the start of both
+                    exclude = kw["exclude"] = _excluded(mock_or_data, init, exclude)
+                init, images = _cab_residual_images(mock_or_data, init, seed, n_realizations,
+                                                    kw)
+            else:
+                observed = fit_inputs(mock_or_data)
+                images = residual_realizations(
+                    jax.random.PRNGKey(seed), observed.problem, observed.data, init.model,
+                    init.params, n_realizations).images
         else:
             images = mock_or_data.noise_realizations(n_realizations, jax.random.PRNGKey(seed))
     images = np.asarray(images, dtype=float)
@@ -175,6 +192,22 @@ def fit_cab(
         result, covariance=budget.covariance, sigma=budget.sigma, sigma_stat=budget.sigma_stat,
         sigma_sys=budget.sigma_sys, stat_kind=budget.stat_kind, sigma_s=budget.sigma_s,
         c=budget.c, posterior=post, sampled_realization=k)
+
+
+def _cab_residual_images(obs: Observation, init: FitResult, seed: int, n: int, kw: dict):
+    """``((CABModel, params), images)``: the CAB fit of the observed image from ``init`` and
+    ``n`` data sets of its model plus its resampled residuals (``NotConvergedError`` if that
+    fit did not converge: its residuals would not be noise)."""
+    first = fit_cab(obs, init=init, seed=seed, images=np.asarray(obs.data), **kw)
+    if not bool(first.converged[0]):
+        raise NotConvergedError("the CAB fit of the observed image did not converge: its "
+                                "residuals cannot stand for the noise (resample='macro' "
+                                "resamples the macromodel's)")
+    params = {k: v[0] for k, v in first.params.items()}
+    observed = fit_inputs(obs, exclude=kw["exclude"])
+    images = residual_realizations(jax.random.PRNGKey(seed), observed.problem, observed.data,
+                                   first.model, params, n).images
+    return (first.model, params), images
 
 
 def _certificates(data, opt):
