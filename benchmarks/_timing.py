@@ -6,13 +6,14 @@ import jax
 import numpy as np
 
 
-def median_time(fn, repeats: int) -> float:
-    """Median wall time (s) of ``repeats`` calls of ``fn()`` after one warm-up call (the
-    first run of a compiled executable, caches); JAX results are waited for."""
+def median_time(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Median time (s) of ``repeats`` calls of ``fn()`` after one warm-up call (the first
+    run of a compiled executable, caches); JAX results are waited for. ``clock``: wall time
+    by default, ``time.process_time`` for this process's CPU time (steadier on a shared box)."""
     jax.block_until_ready(fn())
     runs = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         jax.block_until_ready(fn())
-        runs.append(time.perf_counter() - t0)
+        runs.append(clock() - t0)
     return float(np.median(runs))

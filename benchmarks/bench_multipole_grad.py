@@ -13,11 +13,11 @@ vmapped (the batched starts of a fit).
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import jax
 import jax.numpy as jnp
+from _timing import median_time
 
 import jaxcab  # noqa: F401  (float64)
 from jaxcab import EPL, EllipticalMultipole, Shear
@@ -26,13 +26,7 @@ N_POINTS = 112_896
 
 
 def cpu_ms(fn, *args, repeat: int = 5) -> float:
-    jax.block_until_ready(fn(*args))
-    out = []
-    for _ in range(repeat):
-        c0 = time.process_time()
-        jax.block_until_ready(fn(*args))
-        out.append(time.process_time() - c0)
-    return 1e3 * statistics.median(out)
+    return 1e3 * median_time(lambda: fn(*args), repeat, clock=time.process_time)
 
 
 def multipole_sum(p, x, y, orders=(1, 3, 4)):
