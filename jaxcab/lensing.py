@@ -217,11 +217,7 @@ def finite_source_magnification(
     """
     x_img, y_img = _broadcast(x_img, y_img)
     fwhm = jnp.broadcast_to(jnp.asarray(fwhm, jnp.float64), x_img.shape)
-    # the CAB quantities by their own compiled program (shared with curved_arc_quantities'
-    # other callers): traced inside the grid's program they tripled its compile time
-    cq = curved_arc_quantities(lens, x_img.ravel(), y_img.ravel())
-    mu = _finite_source_flat(lens, x_img.ravel(), y_img.ravel(), fwhm.ravel(), cq[:4], n_grid,
-                             n_sigma)
+    mu = _finite_source_flat(lens, x_img.ravel(), y_img.ravel(), fwhm.ravel(), n_grid, n_sigma)
     mu = mu.reshape(x_img.shape)
     if signed:
         mu = mu * jnp.sign(magnification(lens, x_img, y_img))
@@ -229,7 +225,8 @@ def finite_source_magnification(
 
 
 @eqx.filter_jit
-def _finite_source_flat(lens, x_img, y_img, fwhm, cq, n_grid: int, n_sigma: float):
+def _finite_source_flat(lens, x_img, y_img, fwhm, n_grid: int, n_sigma: float):
+    cq = curved_arc_quantities(lens, x_img, y_img)
     bx, by = ray_shoot(lens, x_img, y_img)
     unit = jnp.linspace(-1.0, 1.0, n_grid)
 
@@ -248,4 +245,4 @@ def _finite_source_flat(lens, x_img, y_img, fwhm, cq, n_grid: int, n_sigma: floa
         cell = (2.0 * half_t / (n_grid - 1)) * (2.0 * half_r / (n_grid - 1))
         return jnp.sum(surface) * cell / (2.0 * jnp.pi * sigma**2)
 
-    return jax.vmap(one)(x_img, y_img, fwhm, *cq, bx, by)
+    return jax.vmap(one)(x_img, y_img, fwhm, *cq[:4], bx, by)
