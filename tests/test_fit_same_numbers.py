@@ -1,10 +1,12 @@
 """The fits give the numbers recorded before the fit layer was restructured
 (``tests/data/same_numbers.json``, made by ``tests/data/make_same_numbers.py`` on the code of
 that time): log flux ratios of ``fit_macromodel``, ``fit_cab`` (3 realisations),
-``fisher_forecast`` and one campaign task, to 1e-10. The CAB fits are compared to 1e-5 in
-log flux ratio (their σ is ~1e-2): they stop after 40 BFGS steps, where XLA's CPU code, which
-is compiled for the host's instruction set, moves the numbers by ~4e-7 between two CPU models
-with the same pinned packages."""
+``fisher_forecast`` and one campaign task, to 1e-10; the macromodel fit's ratios to 1e-8. XLA's
+CPU code is compiled for the host's instruction set, so the same pinned packages give other
+roundoff on another CPU model: the macromodel fit's ratios moved by 1.5e-9 on an "AMD EPYC"
+host (2026-12-25, the code of e169ee9, on which they had matched to 1e-10 elsewhere). The CAB
+fits are compared to 1e-5 in log flux ratio (their σ is ~1e-2): they stop after 40 BFGS
+steps, where the host moves the numbers by ~4e-7."""
 
 import importlib.util
 import json
@@ -27,6 +29,7 @@ def mock():
 
 
 CAB_TOL = 1e-5
+MACRO_TOL = 1e-8
 
 
 def _same(got, want, path="", tol=1e-10):
@@ -64,7 +67,7 @@ def test_cab_fits_record_their_gradient_and_converged_means_small(cab_result):
     pytest.param("campaign", marks=pytest.mark.slow),
 ])
 def test_same_numbers(mock, name):
-    _same(make.compute(name, mock), EXPECTED[name], name)
+    _same(make.compute(name, mock), EXPECTED[name], name, MACRO_TOL if name == "macro" else 1e-10)
 
 
 @pytest.mark.slow

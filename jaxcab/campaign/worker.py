@@ -42,6 +42,7 @@ import numpy as np
 from jaxcab._runtime import enable_compilation_cache
 from jaxcab.campaign.spec import FIT_DEFAULTS, Task
 from jaxcab.fit.sample import NUTSOptions
+from jaxcab.observation import Observation
 
 
 def _sigma(cov, sigma=None):
@@ -99,8 +100,6 @@ def cab_images(mock, fit: dict, seed: int) -> np.ndarray | None:
 def fit_source(mock, fit: dict):
     """What a task's fits are given: the mock, or (``cab_images = "residuals"`` or ``blind``)
     its :class:`~jaxcab.observation.Observation`, without the truth when ``blind``."""
-    from jaxcab.observation import Observation
-
     fit = {**FIT_DEFAULTS, **fit}
     if fit["blind"] or fit["cab_images"] == "residuals":
         return Observation.from_mock(mock, keep_truth=not fit["blind"])
