@@ -118,6 +118,7 @@ def test_store_writes_whole_files_and_keeps_results(tmp_path):
     assert again.done_ids() == {ids[0]} and [t.id for t in again.tasks] == ids
     assert not again.bad_results() and again.failed_ids() == set()
     assert again.status() == {"total": 3, "done": 1, "failed": 0, "pending": 2}
+    assert not list((tmp_path / "c").rglob(".*.tmp*"))  # and clears the killed writes' litter
     with pytest.raises(ValueError, match="not a campaign folder"):
         Store(tmp_path / "nothing")
 

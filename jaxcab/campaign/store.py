@@ -119,7 +119,8 @@ def lock_store(root: str | Path) -> Iterator[None]:
 class Store:
     """A campaign folder (see the module docstring). ``Store.create(dir, spec)`` starts or
     reopens one (the spec must give the same task list as the stored one, or only add
-    tasks); ``Store(dir)`` opens an existing one."""
+    tasks; under the runner's lock, and it removes the temporary files of writes that were
+    killed before their rename); ``Store(dir)`` opens an existing one."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
@@ -141,6 +142,9 @@ class Store:
         root = Path(root)
         (root / "results").mkdir(parents=True, exist_ok=True)
         (root / "failures").mkdir(exist_ok=True)
+        for sub in ("results", "failures"):  # the temporary files of writes killed mid-way
+            for stale in (root / sub).glob(".*.tmp*"):
+                stale.unlink(missing_ok=True)
         tasks = [t.to_dict() for t in spec.tasks]
         index = root / "tasks.json"
         if index.is_file():
