@@ -31,6 +31,7 @@ from jaxcab.campaign.report import (
     true_positive_table,
     write_report,
 )
+from jaxcab.stats import SIGMA_MEAS
 
 #: the paper's counts (§4.2-4.3, Fig. summary_FR_prediction), mocks of 9 beyond each threshold
 PAPER_FALSE_POSITIVES = {
@@ -76,7 +77,7 @@ def _max_norm(fit: dict, f_true) -> float:
     if fit["sigma"] is None:
         return float("nan")
     d = np.subtract(fit["F_pred"], f_true)
-    return float(np.max(np.abs(d) / np.sqrt(np.square(fit["sigma"]) + 0.02**2)))
+    return float(np.max(np.abs(d) / np.sqrt(np.square(fit["sigma"]) + SIGMA_MEAS**2)))
 
 
 def truth_start_table(blind: list[dict], truth: list[dict]) -> list[str]:

@@ -91,6 +91,7 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
     say = lambda msg: log(f"[{next(step)}/{n_steps}] {msg}  ({time.perf_counter() - t0:.0f} s)")  # noqa: E731
     how = (f"NUTS {s['nuts']['num_warmup']} + {s['nuts']['num_samples']} steps"
            if sigma == "nuts" else "Laplace sigmas")
+    plus_nuts = " + NUTS" if sigma == "nuts" else ""
     log(f"jaxcab flux-ratio demo, size {size!r}: {len(cases)} mocks, EPL + shear and CAB "
         f"({s['n_realizations']} noise realisations), {how}")
     if macro_init == "truth":
@@ -119,7 +120,7 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
             f"{mock.p_min:.0f}, cutouts {[c.ny for c in mock.cutouts]} px")
         common = dict(seed=seed, macro_init=macro_init, nuts=s["nuts"], n_starts=s["n_starts"],
                       max_steps=s["max_steps"], macro_sigma=sigma, cab_sigma=sigma, log=log)
-        say(f"{case}: EPL + shear fit" + (" + NUTS" if sigma == "nuts" else ""))
+        say(f"{case}: EPL + shear fit{plus_nuts}")
         macro_file = find_fit_file(folder, "epl_shear") if resume else None
         if macro_file is not None:
             macro = load_fit(macro_file)[0]
@@ -127,8 +128,7 @@ def run_demo(out_dir: str | Path = "jaxcab_demo", *, size: str = "standard",
         else:
             macro, view, info = run_fit(mock, "epl_shear", **common)
             save_fit(folder, "epl_shear", macro, view, info)
-        say(f"{case}: CAB fits of {s['n_realizations']} realisations"
-            + (" + NUTS" if sigma == "nuts" else ""))
+        say(f"{case}: CAB fits of {s['n_realizations']} realisations{plus_nuts}")
         if not (resume and (folder / "fit_cab.npz").is_file()):
             cab, view, info = run_fit(mock, "cab", cab_init=macro,
                                       n_realizations=s["n_realizations"], **common)

@@ -190,13 +190,13 @@ def run_task(task: dict) -> dict:
     mock = tk.mock.build()
     mock_s = time.perf_counter() - t_start
     fits, macro = {}, {}
+    source = fit_source(mock, fit)
     for method in fit["methods"]:
         if method == "cab":
             init = "truth" if fit["cab_init"] == "truth" else macro[fit["cab_init"]]
             fits["cab"] = _cab(mock, init, fit["cab_init"], tk.mock.seed, fit)
         else:
-            fits[method], macro[method] = _macro(fit_source(mock, fit), method, tk.mock.seed,
-                                                 fit)
+            fits[method], macro[method] = _macro(source, method, tk.mock.seed, fit)
     # the truth is read here, after the fits
     out = {"id": tk.id, "group": tk.group, "case": tk.mock.case, "seed": tk.mock.seed,
            "requested_configuration": tk.mock.configuration,

@@ -126,19 +126,19 @@ def fit_cab(
                     "residuals of an acceptable fit: pass init=<FitResult of fit_macromodel> "
                     "or the data sets as images="
                 )
-            kw = dict(n_starts=n_starts, max_steps=max_steps, lens_light=lens_light,
-                      exclude=exclude, n_max=n_max, cab=cab, sersic_core=sersic_core,
-                      certify=certify, **minimise_options)
+            fitted, mask = (init.model, init.params), None
             if resample == "cab":
                 if isinstance(exclude, str):  # placed with the macromodel, the start of both
-                    exclude = kw["exclude"] = _excluded(mock_or_data, init, exclude)
-                init, images = _cab_residual_images(mock_or_data, init, seed, n_realizations,
-                                                    kw)
-            else:
-                observed = fit_inputs(mock_or_data)
-                images = residual_realizations(
-                    jax.random.PRNGKey(seed), observed.problem, observed.data, init.model,
-                    init.params, n_realizations).images
+                    exclude = _excluded(mock_or_data, init, exclude)
+                mask = exclude
+                fitted = init = _fit_of_the_image(
+                    mock_or_data, init, seed, dict(
+                        n_starts=n_starts, max_steps=max_steps, lens_light=lens_light,
+                        exclude=exclude, n_max=n_max, cab=cab, sersic_core=sersic_core,
+                        certify=certify, **minimise_options))
+            observed = fit_inputs(mock_or_data, exclude=mask)
+            images = residual_realizations(jax.random.PRNGKey(seed), observed.problem,
+                                           observed.data, *fitted, n_realizations).images
         else:
             images = mock_or_data.noise_realizations(n_realizations, jax.random.PRNGKey(seed))
     images = np.asarray(images, dtype=float)
@@ -194,20 +194,15 @@ def fit_cab(
         c=budget.c, posterior=post, sampled_realization=k)
 
 
-def _cab_residual_images(obs: Observation, init: FitResult, seed: int, n: int, kw: dict):
-    """``((CABModel, params), images)``: the CAB fit of the observed image from ``init`` and
-    ``n`` data sets of its model plus its resampled residuals (``NotConvergedError`` if that
-    fit did not converge: its residuals would not be noise)."""
+def _fit_of_the_image(obs: Observation, init: FitResult, seed: int, kw: dict):
+    """``(CABModel, params)``: the CAB fit of the observed image from ``init``
+    (``NotConvergedError`` if it did not converge: its residuals would not be noise)."""
     first = fit_cab(obs, init=init, seed=seed, images=np.asarray(obs.data), **kw)
     if not bool(first.converged[0]):
         raise NotConvergedError("the CAB fit of the observed image did not converge: its "
                                 "residuals cannot stand for the noise (resample='macro' "
                                 "resamples the macromodel's)")
-    params = {k: v[0] for k, v in first.params.items()}
-    observed = fit_inputs(obs, exclude=kw["exclude"])
-    images = residual_realizations(jax.random.PRNGKey(seed), observed.problem, observed.data,
-                                   first.model, params, n).images
-    return (first.model, params), images
+    return first.model, {k: v[0] for k, v in first.params.items()}
 
 
 def _certificates(data, opt):
